@@ -1,0 +1,62 @@
+"""Load the compiled valve2d library: the MuJoCo plugin and the C physics laws.
+
+The library (built by `pip install`, see setup.py) links to MuJoCo's own
+libmujoco; that library is first made globally visible so the plugin's
+constructor registers "valve2d.valve" with the very MuJoCo the bindings use.
+"""
+from __future__ import annotations
+
+import ctypes
+import functools
+import importlib.machinery
+import os
+from pathlib import Path
+
+import mujoco
+
+_HERE = Path(__file__).resolve().parent
+
+
+def _library_path() -> Path:
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        candidate = _HERE / f"_valve_native{suffix}"
+        if candidate.exists():
+            return candidate
+    raise ImportError(
+        "valve2d's compiled plugin is missing: install the package with "
+        "`pip install .` (or run `make install`) so that it is built"
+    )
+
+
+@functools.cache
+def library() -> ctypes.CDLL:
+    root = Path(mujoco.__file__).resolve().parent
+    libs = sorted(p for p in os.listdir(root) if p.startswith("libmujoco.so"))
+    ctypes.CDLL(str(root / libs[0]), mode=ctypes.RTLD_GLOBAL)
+    lib = ctypes.CDLL(str(_library_path()), mode=ctypes.RTLD_GLOBAL)
+    _declare(lib)
+    return lib
+
+
+class BridgeParams(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_double) for n in ("R", "r_d", "beta", "h0", "C_d", "rho", "p_s", "G_l")]
+
+
+def _declare(lib: ctypes.CDLL) -> None:
+    d, p = ctypes.c_double, ctypes.POINTER
+    sig = {
+        "v2d_crescent_area": (d, [d, d]),
+        "v2d_crescent_chord": (d, [d, d]),
+        "v2d_opening_heights": (None, [p(BridgeParams), d, p(d), p(d)]),
+        "v2d_orifice_flow": (d, [d, d, d, d]),
+        "v2d_chamber_net_inflow": (d, [p(BridgeParams), d, d, p(d)]),
+        "v2d_chamber_pressure": (d, [p(BridgeParams), d, d, d, p(d)]),
+        "v2d_chamber_pressure_step": (d, [p(BridgeParams), d, d, d, d, d, d]),
+        "v2d_stepper_torque": (d, [d, ctypes.c_int, d, d, d]),
+        "v2d_coulomb": (d, [d, d, d, p(d)]),
+        "v2d_plugin_nstate": (ctypes.c_int, []),
+    }
+    for name, (restype, argtypes) in sig.items():
+        fn = getattr(lib, name)
+        fn.restype = restype
+        fn.argtypes = argtypes

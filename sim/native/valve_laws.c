@@ -1,0 +1,205 @@
+/* The physics laws of the 2D digital servo valve (see valve_laws.h). */
+#include "valve_laws.h"
+
+#include <math.h>
+
+static double clip(double v, double lo, double hi) {
+  return v < lo ? lo : (v > hi ? hi : v);
+}
+
+double v2d_crescent_area(double h, double r_d) {
+  h = clip(h, 0.0, 2.0 * r_d);
+  double s = 2.0 * r_d * h - h * h;
+  if (s < 0.0) s = 0.0;
+  return r_d * r_d * acos(clip(1.0 - h / r_d, -1.0, 1.0)) - (r_d - h) * sqrt(s);
+}
+
+double v2d_crescent_chord(double h, double r_d) {
+  if (h <= 0.0 || h >= 2.0 * r_d) return 0.0;
+  return 2.0 * sqrt(2.0 * r_d * h - h * h);
+}
+
+void v2d_opening_heights(const v2d_bridge_params* p, double e,
+                         double* h_a, double* h_b) {
+  double de = e * cos(p->beta);
+  *h_a = clip(p->h0 + de, 0.0, 2.0 * p->r_d);
+  *h_b = clip(p->h0 - de, 0.0, 2.0 * p->r_d);
+}
+
+double v2d_orifice_flow(double C_d, double area, double dp, double rho) {
+  double q = C_d * area * sqrt(2.0 * fabs(dp) / rho);
+  return dp >= 0.0 ? q : -q;
+}
+
+/* d/d(dp) of the orifice flow: C_d A / (rho sqrt(2|dp|/rho)); the sqrt law has
+ * an infinite slope at dp = 0, so the slope (used only by Newton and for the
+ * implicit damping coefficient, never for the flow itself) is evaluated at
+ * |dp| >= 1 Pa. */
+static double orifice_slope(double C_d, double area, double dp, double rho) {
+  double a = fabs(dp);
+  if (a < 1.0) a = 1.0;
+  return C_d * area / (rho * sqrt(2.0 * a / rho));
+}
+
+double v2d_chamber_net_inflow(const v2d_bridge_params* p, double e, double p_c,
+                              double* d_inflow_d_pc) {
+  double h_a, h_b;
+  v2d_opening_heights(p, e, &h_a, &h_b);
+  double a_a = v2d_crescent_area(h_a, p->r_d);
+  double a_b = v2d_crescent_area(h_b, p->r_d);
+  double q_a = v2d_orifice_flow(p->C_d, a_a, p->p_s - p_c, p->rho);
+  double q_b = v2d_orifice_flow(p->C_d, a_b, p_c, p->rho);
+  if (d_inflow_d_pc) {
+    *d_inflow_d_pc = -orifice_slope(p->C_d, a_a, p->p_s - p_c, p->rho)
+                     - orifice_slope(p->C_d, a_b, p_c, p->rho) - p->G_l;
+  }
+  return q_a - q_b - p->G_l * p_c;
+}
+
+/* Safeguarded Newton for a strictly decreasing scalar function f(p) = 0. */
+typedef double (*decreasing_fn)(const void* ctx, double p, double* dfdp);
+
+static double solve_decreasing(decreasing_fn f, const void* ctx, double guess,
+                               double scale) {
+  double lo = guess - scale, hi = guess + scale, d;
+  int k;
+  for (k = 0; k < 60 && f(ctx, lo, &d) < 0.0; k++) lo -= (hi - lo);
+  for (k = 0; k < 60 && f(ctx, hi, &d) > 0.0; k++) hi += (hi - lo);
+  double pc = clip(guess, lo, hi);
+  double tol = 1e-12 * scale;
+  for (k = 0; k < 100; k++) {
+    double fp = f(ctx, pc, &d);
+    if (fp == 0.0) return pc;
+    if (fp > 0.0) lo = pc; else hi = pc;
+    double next = (d < 0.0) ? pc - fp / d : 0.5 * (lo + hi);
+    if (!(next > lo && next < hi)) next = 0.5 * (lo + hi);
+    if (fabs(next - pc) <= tol || hi - lo <= tol) return next;
+    pc = next;
+  }
+  return pc;
+}
+
+typedef struct {
+  const v2d_bridge_params* p;
+  double e, target, k_h, p_now;
+} chamber_ctx;
+
+static double incompressible_residual(const void* vctx, double pc, double* d) {
+  const chamber_ctx* c = (const chamber_ctx*)vctx;
+  return v2d_chamber_net_inflow(c->p, c->e, pc, d) - c->target;
+}
+
+/* Closed form of the leak-free incompressible bridge. With a = C_d A_A
+ * sqrt(2/rho), b = C_d A_B sqrt(2/rho), q = A_L x', continuity reads
+ *   a sgn(p_s - p) sqrt|p_s - p| - b sgn(p) sqrt|p| = q.
+ * For 0 <= p <= p_s put s = sqrt(p), r = sqrt(p_s - p): the line a r - b s = q
+ * meets the circle r^2 + s^2 = p_s at
+ *   s = (a sqrt((a^2 + b^2) p_s - q^2) - q b) / (a^2 + b^2).
+ * Outside [0, p_s] (a fast spool drawing the chamber below tank or above
+ * supply) one root of a quadratic in the same way. Returns 0 when it cannot
+ * (both holes shut), leaving the iterative solver to it. */
+static int leak_free_pressure(const v2d_bridge_params* p, double a_a,
+                              double a_b, double q, double* pc) {
+  double k = p->C_d * sqrt(2.0 / p->rho);
+  double a = k * a_a, b = k * a_b, ps = p->p_s;
+  double a2 = a * a, b2 = b * b;
+  if (a2 + b2 <= 0.0) return 0;
+  double q_at_0 = a * sqrt(ps);    /* flow demand met with p = 0 */
+  double q_at_ps = -b * sqrt(ps);  /* ... with p = p_s */
+  if (q <= q_at_0 && q >= q_at_ps) {
+    double disc = (a2 + b2) * ps - q * q;
+    double s = (a * sqrt(disc > 0.0 ? disc : 0.0) - q * b) / (a2 + b2);
+    *pc = s * s;
+    return 1;
+  }
+  if (q > q_at_0) {
+    /* p < 0: a sqrt(ps + w) + b sqrt(w) = q with w = -p >= 0 */
+    if (a2 == b2) {
+      double w = (q * q - a2 * ps) * (q * q - a2 * ps) / (4.0 * a2 * q * q);
+      *pc = -w;
+      return 1;
+    }
+    /* sqrt(w) = y: a sqrt(ps + y^2) = q - b y -> (a2 - b2) y^2 + 2 q b y + a2 ps - q^2 = 0 */
+    double A = a2 - b2, B = 2.0 * q * b, C = a2 * ps - q * q;
+    double disc = B * B - 4.0 * A * C;
+    if (disc < 0.0) return 0;
+    double y1 = (-B + sqrt(disc)) / (2.0 * A), y2 = (-B - sqrt(disc)) / (2.0 * A);
+    double y = -1.0;
+    if (y1 >= 0.0 && q - b * y1 >= 0.0) y = y1;
+    if (y2 >= 0.0 && q - b * y2 >= 0.0 && (y < 0.0 || y2 < y)) y = y2;
+    if (y < 0.0) return 0;
+    *pc = -y * y;
+    return 1;
+  }
+  /* p > p_s: -a sqrt(w) - b sqrt(ps + w) = q with w = p - ps >= 0, q < 0 */
+  double qq = -q;
+  if (a2 == b2) {
+    double w = (qq * qq - b2 * ps) * (qq * qq - b2 * ps) / (4.0 * b2 * qq * qq);
+    *pc = ps + w;
+    return 1;
+  }
+  double A = b2 - a2, B = 2.0 * qq * a, C = b2 * ps - qq * qq;
+  double disc = B * B - 4.0 * A * C;
+  if (disc < 0.0) return 0;
+  double y1 = (-B + sqrt(disc)) / (2.0 * A), y2 = (-B - sqrt(disc)) / (2.0 * A);
+  double y = -1.0;
+  if (y1 >= 0.0 && qq - a * y1 >= 0.0) y = y1;
+  if (y2 >= 0.0 && qq - a * y2 >= 0.0 && (y < 0.0 || y2 < y)) y = y2;
+  if (y < 0.0) return 0;
+  *pc = ps + y * y;
+  return 1;
+}
+
+double v2d_chamber_pressure(const v2d_bridge_params* p, double e,
+                            double spool_velocity, double p_guess,
+                            double* flow_pressure_coef) {
+  double area_l = M_PI * p->R * p->R;
+  double q = area_l * spool_velocity;
+  double h_a, h_b, pc;
+  v2d_opening_heights(p, e, &h_a, &h_b);
+  double a_a = v2d_crescent_area(h_a, p->r_d);
+  double a_b = v2d_crescent_area(h_b, p->r_d);
+  int closed = leak_free_pressure(p, a_a, a_b, q, &pc);
+  if (!closed || p->G_l > 0.0) {
+    chamber_ctx c = {p, e, q, 0.0, 0.0};
+    pc = solve_decreasing(incompressible_residual, &c, closed ? pc : p_guess,
+                          0.5 * p->p_s);
+  }
+  if (flow_pressure_coef) {
+    *flow_pressure_coef = orifice_slope(p->C_d, a_a, p->p_s - pc, p->rho) +
+                          orifice_slope(p->C_d, a_b, pc, p->rho) + p->G_l;
+  }
+  return pc;
+}
+
+/* residual of backward Euler, written as a decreasing function of p1:
+ *   k_h h (net(p1) - A_L v) - (p1 - p_now) */
+static double compressible_residual(const void* vctx, double p1, double* d) {
+  const chamber_ctx* c = (const chamber_ctx*)vctx;
+  double dn;
+  double r = c->k_h * (v2d_chamber_net_inflow(c->p, c->e, p1, &dn) - c->target)
+             - (p1 - c->p_now);
+  *d = c->k_h * dn - 1.0;
+  return r;
+}
+
+double v2d_chamber_pressure_step(const v2d_bridge_params* p, double e,
+                                 double spool_velocity, double p_now,
+                                 double bulk_modulus, double volume, double h) {
+  double area_l = M_PI * p->R * p->R;
+  chamber_ctx c = {p, e, area_l * spool_velocity, h * bulk_modulus / volume,
+                   p_now};
+  return solve_decreasing(compressible_residual, &c, p_now, 0.5 * p->p_s);
+}
+
+double v2d_stepper_torque(double T_m, int Z, double i_a, double i_b,
+                          double rotor_angle) {
+  double za = Z * rotor_angle;
+  return T_m * (i_b * cos(za) - i_a * sin(za));
+}
+
+double v2d_coulomb(double F, double v, double v_scale, double* slope) {
+  double t = tanh(v / v_scale);
+  if (slope) *slope = F / v_scale * (1.0 - t * t);
+  return -F * t;
+}

@@ -1,0 +1,310 @@
+/* MuJoCo actuator plugin "valve2d.valve": the stepper torque law and the
+ * hydraulic-bridge force of the 2D digital servo valve, at C speed.
+ *
+ * One plugin instance drives three actuators of models/valve2d/valve.xml:
+ *   stepper        (rotor hinge)      T_e + detent torque        physics.md 2, 6
+ *   bridge         (spool slide)      A_L p_c - A_R p_s - F_c    physics.md 3, 6
+ *   spool_torque   (spool hinge)      -T_f tanh(theta'/0.01) - T_L   physics.md 6
+ *
+ * Inputs (mjData.userdata, written by valve2d.controllers for every step):
+ *   [0] phase_current_a, [1] phase_current_b : the drive's normalised phase
+ *       currents cos(Z theta_m), sin(Z theta_m), averaged over the step window
+ *       [t - h/2, t + h/2] (so a PWM edge inside a step is averaged exactly);
+ *   [2] field_angle: mean field angle theta_m over that window (slip check);
+ *   [3] imposed_spool_angle: theta at t + h/2 for the `valve` experiment.
+ *
+ * Parameters are custom numerics named "valve2d/<physics.md name>", written
+ * into the compiled model by valve2d.sim.model from one parameter object; the
+ * plugin reads them every step, so a model's parameters can be changed
+ * without recompiling.
+ *
+ * Numerics (not physics): the bridge's hydraulic damping A_L^2/K_c (~1e4..1e5
+ * N s/m on a 30 g spool) and the regularised Coulomb frictions are stiff in
+ * velocity. Their exact local velocity slope is written each step into the
+ * ctrl of a native affine-gain "damping" actuator (force = -ctrl * qvel) whose
+ * velocity derivative MuJoCo's implicitfast integrator includes. MuJoCo has
+ * already evaluated that native force with the ctrl found on entry (measured:
+ * native actuators are computed before plugin ones), so the plugin adds that
+ * same entry value times qvel back: the total force is exactly the physical
+ * one, and the implicit matrix uses the slope at the current state.
+ *
+ * The rotor and spool viscous dampings B_r, B_s and the coupling's c_t are not
+ * stiff; they are integrated by the trapezoidal rule (second order): the
+ * model's joint and tendon damping hold B/2 (implicit, on the new velocity)
+ * and the plugin applies the other B/2 on the current velocity. Fully implicit damping would act like an extra
+ * inertia B h/2 (4 % of J_g at h = 50 us) and shift the stepper resonance.
+ */
+#include <math.h>
+#include <string.h>
+#include <stdlib.h>
+#include <stdint.h>
+
+#include <mujoco/mujoco.h>
+
+#include "valve_laws.h"
+
+enum {
+  ST_CURRENT_A = 0,     /* phase currents (coil_lag state) */
+  ST_CURRENT_B,
+  ST_CHAMBER_PRESSURE,  /* p_c: state when compressible, else last solution */
+  ST_SLIPS,             /* number of teeth slipped so far */
+  ST_TOOTH_OFFSET,      /* round(Z (theta_m - theta_r) / 2 pi) */
+  ST_BRIDGE_FORCE,      /* physical bridge force A_L p_c - A_R p_s [N] */
+  ST_STEPPER_TORQUE,    /* electromagnetic torque T_e [N m] */
+  ST_UNSTABLE,          /* set to 1 if a non-finite value appeared */
+  NSTATE
+};
+
+enum {
+  P_R = 0, P_r_d, P_beta, P_h0, P_C_d, P_rho, P_p_s, P_G_l, P_L_V,
+  P_bulk_modulus, P_oil_compressible, P_F_c, P_T_m, P_Z, P_T_d, P_tau_e,
+  P_T_f, P_T_L, P_valve_experiment, NPARAM
+};
+
+static const char* kParamNames[NPARAM] = {
+  "valve2d/R", "valve2d/r_d", "valve2d/beta", "valve2d/h0", "valve2d/C_d",
+  "valve2d/rho", "valve2d/p_s", "valve2d/G_l", "valve2d/L_V",
+  "valve2d/bulk_modulus", "valve2d/oil_compressible", "valve2d/F_c",
+  "valve2d/T_m", "valve2d/Z", "valve2d/T_d", "valve2d/tau_e", "valve2d/T_f",
+  "valve2d/T_L", "valve2d/valve_experiment"};
+
+typedef struct {
+  int param_adr[NPARAM];
+  int act_stepper, act_bridge, act_spool, act_bridge_damping, act_spool_damping;
+  int dof_rotor, dof_spool, dof_slide;   /* qvel addresses */
+  int qpos_rotor, qpos_spool, qpos_slide;
+  int coupling;                          /* tendon id of the elastic coupling */
+} valve_instance;
+
+static double param(const mjModel* m, const valve_instance* v, int k) {
+  return m->numeric_data[v->param_adr[k]];
+}
+
+static int find_actuator(const mjModel* m, const char* name) {
+  return mj_name2id(m, mjOBJ_ACTUATOR, name);
+}
+
+static int valve_nstate(const mjModel* m, int instance) { return NSTATE; }
+
+static int valve_init(const mjModel* m, mjData* d, int instance) {
+  valve_instance* v = (valve_instance*)calloc(1, sizeof(valve_instance));
+  if (!v) return -1;
+  for (int k = 0; k < NPARAM; k++) {
+    int id = mj_name2id(m, mjOBJ_NUMERIC, kParamNames[k]);
+    if (id < 0) {
+      mju_warning("valve2d.valve: numeric '%s' missing", kParamNames[k]);
+      free(v);
+      return -1;
+    }
+    v->param_adr[k] = m->numeric_adr[id];
+  }
+  v->act_stepper = find_actuator(m, "stepper");
+  v->act_bridge = find_actuator(m, "bridge");
+  v->act_spool = find_actuator(m, "spool_torque");
+  v->act_bridge_damping = find_actuator(m, "bridge_damping");
+  v->act_spool_damping = find_actuator(m, "spool_rotation_damping");
+  int j_rotor = mj_name2id(m, mjOBJ_JOINT, "rotor");
+  int j_spool = mj_name2id(m, mjOBJ_JOINT, "spool_rotation");
+  int j_slide = mj_name2id(m, mjOBJ_JOINT, "spool_slide");
+  if (v->act_stepper < 0 || v->act_bridge < 0 || v->act_spool < 0 ||
+      v->act_bridge_damping < 0 || v->act_spool_damping < 0 || j_rotor < 0 ||
+      j_spool < 0 || j_slide < 0 || m->nuserdata < 4) {
+    mju_warning("valve2d.valve: model lacks the valve's joints/actuators");
+    free(v);
+    return -1;
+  }
+  v->coupling = mj_name2id(m, mjOBJ_TENDON, "coupling");
+  if (v->coupling < 0) {
+    mju_warning("valve2d.valve: model lacks the coupling tendon");
+    free(v);
+    return -1;
+  }
+  v->dof_rotor = m->jnt_dofadr[j_rotor];
+  v->dof_spool = m->jnt_dofadr[j_spool];
+  v->dof_slide = m->jnt_dofadr[j_slide];
+  v->qpos_rotor = m->jnt_qposadr[j_rotor];
+  v->qpos_spool = m->jnt_qposadr[j_spool];
+  v->qpos_slide = m->jnt_qposadr[j_slide];
+  d->plugin_data[instance] = (uintptr_t)v;
+  return 0;
+}
+
+static void valve_destroy(mjData* d, int instance) {
+  free((void*)d->plugin_data[instance]);
+  d->plugin_data[instance] = 0;
+}
+
+static void valve_reset(const mjModel* m, mjtNum* state, void* data,
+                        int instance) {
+  const valve_instance* v = (const valve_instance*)data;
+  memset(state, 0, NSTATE * sizeof(mjtNum));
+  state[ST_CURRENT_A] = 1.0;  /* field at theta_m = 0 */
+  if (v) state[ST_CHAMBER_PRESSURE] = 0.5 * param(m, v, P_p_s);
+}
+
+static v2d_bridge_params bridge_params(const mjModel* m,
+                                       const valve_instance* v) {
+  v2d_bridge_params p;
+  p.R = param(m, v, P_R);
+  p.r_d = param(m, v, P_r_d);
+  p.beta = param(m, v, P_beta);
+  p.h0 = param(m, v, P_h0);
+  p.C_d = param(m, v, P_C_d);
+  p.rho = param(m, v, P_rho);
+  p.p_s = param(m, v, P_p_s);
+  p.G_l = param(m, v, P_G_l);
+  return p;
+}
+
+/* mean phase current over the step window: ideal drive, or first-order coil
+ * lag i' = (i_cmd - i)/tau_e integrated exactly over the step. */
+static void window_currents(const mjModel* m, const valve_instance* v,
+                            const mjData* d, const mjtNum* st, double* i_a,
+                            double* i_b) {
+  double tau = param(m, v, P_tau_e);
+  double cmd_a = d->userdata[0], cmd_b = d->userdata[1];
+  if (tau <= 0.0) {
+    *i_a = cmd_a;
+    *i_b = cmd_b;
+    return;
+  }
+  double h = m->opt.timestep;
+  double w = tau / h * (1.0 - exp(-h / tau));
+  *i_a = cmd_a + (st[ST_CURRENT_A] - cmd_a) * w;
+  *i_b = cmd_b + (st[ST_CURRENT_B] - cmd_b) * w;
+}
+
+static double servo_screw_error(const mjModel* m, const valve_instance* v,
+                                const mjData* d, double lead) {
+  /* e at the middle of the step (t + h/2), predicted with the current
+   * velocities: with MuJoCo's semi-implicit Euler the new velocity acts over
+   * [t, t+h], so the quasi-static bridge velocity belongs to its midpoint. */
+  double h = m->opt.timestep;
+  double theta;
+  if (param(m, v, P_valve_experiment) > 0.5) {
+    theta = d->userdata[3];
+  } else {
+    theta = d->qpos[v->qpos_spool] + 0.5 * h * d->qvel[v->dof_spool];
+  }
+  double x = d->qpos[v->qpos_slide] + 0.5 * h * d->qvel[v->dof_slide];
+  return lead * theta - x;
+}
+
+static void valve_compute(const mjModel* m, mjData* d, int instance,
+                          int capability_bit) {
+  const valve_instance* v = (const valve_instance*)d->plugin_data[instance];
+  mjtNum* st = d->plugin_state + m->plugin_stateadr[instance];
+  v2d_bridge_params bp = bridge_params(m, v);
+  double area_l = M_PI * bp.R * bp.R, area_r = 0.5 * area_l;
+  double lead = bp.R * tan(bp.beta);
+
+  /* --- stepper: torque law (Eq. 5), detent (section 6), slip detection --- */
+  int Z = (int)lrint(param(m, v, P_Z));
+  double rotor = d->qpos[v->qpos_rotor];
+  double i_a, i_b;
+  window_currents(m, v, d, st, &i_a, &i_b);
+  double t_e = v2d_stepper_torque(param(m, v, P_T_m), Z, i_a, i_b, rotor);
+  double t_detent = -param(m, v, P_T_d) * sin(4.0 * Z * rotor);
+  double w_rotor = d->qvel[v->dof_rotor];
+  double w_twist = w_rotor - d->qvel[v->dof_spool];
+  double coupling_half = m->tendon_damping[v->coupling] * w_twist;
+  d->actuator_force[v->act_stepper] = t_e + t_detent -
+      m->dof_damping[v->dof_rotor] * w_rotor - coupling_half;
+  st[ST_STEPPER_TORQUE] = t_e;
+  if (param(m, v, P_valve_experiment) < 0.5) {
+    double lag = Z * (d->userdata[2] - rotor);
+    double teeth = nearbyint(lag / (2.0 * M_PI));
+    if (teeth != st[ST_TOOTH_OFFSET]) {
+      st[ST_SLIPS] += fabs(teeth - st[ST_TOOTH_OFFSET]);
+      st[ST_TOOTH_OFFSET] = teeth;
+    }
+  }
+
+  /* --- spool rotation: Coulomb friction and load torque (section 6) --- */
+  double w_spool = d->qvel[v->dof_spool];
+  double s_rot = 0.0;
+  double t_fric = v2d_coulomb(param(m, v, P_T_f), w_spool, 0.01, &s_rot);
+  double s_rot_used = d->ctrl[v->act_spool_damping];
+  d->ctrl[v->act_spool_damping] = s_rot;
+  d->actuator_force[v->act_spool] =
+      t_fric - param(m, v, P_T_L) + s_rot_used * w_spool -
+      m->dof_damping[v->dof_spool] * w_spool + coupling_half;
+
+  /* --- hydraulic bridge on the spool slide (section 3) --- */
+  double xdot = d->qvel[v->dof_slide];
+  double e = servo_screw_error(m, v, d, lead);
+  double p_c, s_hyd = 0.0;
+  if (param(m, v, P_oil_compressible) > 0.5) {
+    p_c = st[ST_CHAMBER_PRESSURE];
+  } else {
+    double k_c;
+    p_c = v2d_chamber_pressure(&bp, e, xdot, st[ST_CHAMBER_PRESSURE], &k_c);
+    s_hyd = area_l * area_l / k_c;
+    st[ST_CHAMBER_PRESSURE] = p_c;
+  }
+  double s_fric = 0.0;
+  double f_fric = v2d_coulomb(param(m, v, P_F_c), xdot, 1e-4, &s_fric);
+  double f_bridge = area_l * p_c - area_r * bp.p_s;
+  st[ST_BRIDGE_FORCE] = f_bridge;
+  double slope_used = d->ctrl[v->act_bridge_damping];
+  d->ctrl[v->act_bridge_damping] = s_hyd + s_fric;
+  d->actuator_force[v->act_bridge] = f_bridge + f_fric + slope_used * xdot;
+
+  if (!isfinite(d->actuator_force[v->act_bridge]) ||
+      !isfinite(d->actuator_force[v->act_stepper])) {
+    st[ST_UNSTABLE] = 1.0;
+  }
+}
+
+static void valve_advance(const mjModel* m, mjData* d, int instance) {
+  const valve_instance* v = (const valve_instance*)d->plugin_data[instance];
+  mjtNum* st = d->plugin_state + m->plugin_stateadr[instance];
+  double h = m->opt.timestep;
+  double tau = param(m, v, P_tau_e);
+  if (tau > 0.0) {
+    double a = exp(-h / tau);
+    st[ST_CURRENT_A] = d->userdata[0] + (st[ST_CURRENT_A] - d->userdata[0]) * a;
+    st[ST_CURRENT_B] = d->userdata[1] + (st[ST_CURRENT_B] - d->userdata[1]) * a;
+  } else {
+    st[ST_CURRENT_A] = d->userdata[0];
+    st[ST_CURRENT_B] = d->userdata[1];
+  }
+  if (param(m, v, P_oil_compressible) > 0.5) {
+    v2d_bridge_params bp = bridge_params(m, v);
+    double area_l = M_PI * bp.R * bp.R;
+    double lead = bp.R * tan(bp.beta);
+    double theta = param(m, v, P_valve_experiment) > 0.5
+                       ? d->userdata[3] : d->qpos[v->qpos_spool];
+    double x = d->qpos[v->qpos_slide];
+    double volume = area_l * (param(m, v, P_L_V) + x);
+    if (volume < 1e-3 * area_l * param(m, v, P_L_V)) {
+      volume = 1e-3 * area_l * param(m, v, P_L_V);
+    }
+    st[ST_CHAMBER_PRESSURE] = v2d_chamber_pressure_step(
+        &bp, lead * theta - x, d->qvel[v->dof_slide], st[ST_CHAMBER_PRESSURE],
+        param(m, v, P_bulk_modulus), volume, h);
+  }
+  if (!isfinite(d->qpos[v->qpos_slide]) || !isfinite(d->qpos[v->qpos_rotor]) ||
+      !isfinite(st[ST_CHAMBER_PRESSURE])) {
+    st[ST_UNSTABLE] = 1.0;
+  }
+}
+
+mjPLUGIN_LIB_INIT(valve2d) {
+  mjpPlugin plugin;
+  mjp_defaultPlugin(&plugin);
+  plugin.name = "valve2d.valve";
+  plugin.capabilityflags |= mjPLUGIN_ACTUATOR;
+  plugin.nattribute = 0;
+  plugin.attributes = NULL;
+  plugin.nstate = valve_nstate;
+  plugin.init = valve_init;
+  plugin.destroy = valve_destroy;
+  plugin.reset = valve_reset;
+  plugin.compute = valve_compute;
+  plugin.advance = valve_advance;
+  mjp_registerPlugin(&plugin);
+}
+
+/* Number of plugin state slots, for the Python side's layout check. */
+int v2d_plugin_nstate(void) { return NSTATE; }

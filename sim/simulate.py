@@ -1,0 +1,177 @@
+"""Stepping the valve: one run or a batch, on MuJoCo's multi-threaded rollout.
+
+A `Run` names a command, a duration, the parameters and effects, the
+experiment (`digital`: u -> controller -> stepper -> spool; `valve`: the spool
+rotation is imposed as on the paper's Fig. 4 rig) and the timestep. The
+controller's field schedule is computed first (it is open loop); MuJoCo then
+integrates the whole run in C with the valve2d.valve plugin, several runs in
+parallel on all cores.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+
+import mujoco
+import mujoco.rollout
+import numpy as np
+
+from valve2d.controllers.microstepping import RateLimitedMicrostepper
+
+from .effects import Effect
+from .errors import NumericalInstability, Valve2dError
+from .measurement import measured
+from .model import build_model, initial_state, plugin_state_layout, state_offsets
+from .parameters import PAPER, ValveParameters
+
+_USERDATA = mujoco.mjtState.mjSTATE_USERDATA.value
+_MAX_SPOOL_TRAVEL_M = 0.05   # a spool "moving" 5 cm means the integration blew up
+
+
+@dataclass(frozen=True)
+class Run:
+    command: object                      # callable u(t) [rad] (or imposed theta(t) for `valve`)
+    duration: float                      # [s]
+    params: ValveParameters = PAPER
+    effects: tuple[Effect, ...] = ()
+    experiment: str = "digital"
+    mode: str = "pwm"
+    dt: float | None = None
+    label: str = ""
+
+
+@dataclass
+class SimulationResult:
+    run: Run
+    t: np.ndarray
+    u: np.ndarray                 # command (digital) or imposed spool angle (valve) [rad]
+    theta: np.ndarray             # measured spool rotation [rad]
+    x: np.ndarray                 # measured spool displacement [m]
+    theta_true: np.ndarray
+    x_true: np.ndarray
+    field_angle: np.ndarray       # theta_m [rad]
+    command_angle: np.ndarray     # rate-limited command theta_c [rad]
+    rotor_angle: np.ndarray       # theta_r [rad]
+    chamber_pressure: np.ndarray  # p_c [Pa]
+    slips: np.ndarray             # cumulative teeth slipped
+    dt: float = 0.0
+    extras: dict = field(default_factory=dict)
+
+    @property
+    def slip_count(self) -> int:
+        return int(self.slips[-1])
+
+    def columns(self) -> dict[str, np.ndarray]:
+        cols = {"t": self.t}
+        if self.run.experiment == "digital":
+            cols["u"] = self.u
+        cols.update(theta=self.theta, x=self.x, field_angle=self.field_angle,
+                    command_angle=self.command_angle, rotor_angle=self.rotor_angle,
+                    chamber_pressure=self.chamber_pressure, slips=self.slips)
+        return cols
+
+
+def _controls(run: Run, setup, n_steps: int, h: float) -> tuple[np.ndarray, object]:
+    p = setup.params
+    centres = np.arange(n_steps) * h
+    ctrl = np.zeros((n_steps, 4))
+    if run.experiment == "valve":
+        ctrl[:, 0] = 1.0  # field held at 0: the stepper idles, the spool angle is imposed
+        ctrl[:, 3] = run.command(centres + 0.5 * h)
+        return ctrl, None
+    controller = RateLimitedMicrostepper.from_parameters(p, run.mode)
+    schedule = controller.schedule(run.command, run.duration + h)
+    cos_m, sin_m, mean_angle = schedule.window_means(centres, h, p.Z)
+    ctrl[:, 0], ctrl[:, 1], ctrl[:, 2] = cos_m, sin_m, mean_angle
+    return ctrl, schedule
+
+
+def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -> list[SimulationResult]:
+    """Simulate many runs, batched on MuJoCo's rollout thread pool."""
+    if not runs:
+        raise Valve2dError("nothing to simulate: empty list of runs")
+    nthread = nthread or min(len(runs), os.cpu_count() or 1)
+    prepared = []
+    for run in runs:
+        if not (math.isfinite(run.duration) and run.duration > 0):
+            raise Valve2dError(f"--duration = {run.duration} s must be positive")
+        m, setup = build_model(run.params, run.effects, run.experiment, run.dt)
+        h = m.opt.timestep
+        n_steps = int(round(run.duration / h))
+        ctrl, schedule = _controls(run, setup, n_steps, h)
+        prepared.append((run, m, setup, ctrl, schedule, n_steps))
+
+    results: list[SimulationResult | None] = [None] * len(runs)
+    groups: dict[int, list[int]] = {}
+    for i, item in enumerate(prepared):
+        groups.setdefault(item[5], []).append(i)
+    layout = plugin_state_layout()
+    for n_steps, members in groups.items():
+        models = [prepared[i][1] for i in members]
+        datas = [mujoco.MjData(models[0]) for _ in range(min(nthread, len(members)))]
+        init = np.stack([initial_state(mj) for mj in models])
+        control = np.stack([prepared[i][3] for i in members])
+        with mujoco.rollout.Rollout(nthread=len(datas) if len(datas) > 1 else 0) as pool:
+            state, _ = pool.rollout(models, datas, init, control, control_spec=_USERDATA)
+        off = state_offsets(models[0])
+        for k, i in enumerate(members):
+            results[i] = _result(prepared[i], init[k], state[k], off, layout)
+            if progress is not None:
+                progress.update(1)
+    return results
+
+
+def simulate(run: Run) -> SimulationResult:
+    return simulate_batch([run], nthread=1)[0]
+
+
+def _result(item, init, states, off, layout) -> SimulationResult:
+    run, m, setup, ctrl, schedule, n_steps = item
+    h = m.opt.timestep
+    states = np.vstack([init[None, :], states])
+    t = np.arange(n_steps + 1) * h
+    q = states[:, off["qpos"]:off["qpos"] + m.nq]
+    ps = states[:, off["plugin"]:off["plugin"] + m.npluginstate]
+    qa = {name: m.joint(name).qposadr[0] for name in ("rotor", "spool_rotation", "spool_slide")}
+    x_true = q[:, qa["spool_slide"]]
+    bad = ~np.isfinite(x_true) | (np.abs(x_true) > _MAX_SPOOL_TRAVEL_M) | (ps[:, layout["unstable"]] > 0)
+    if bad.any():
+        t_bad = t[np.argmax(bad)]
+        raise NumericalInstability(
+            f"numerically unstable run{(' ' + run.label) if run.label else ''}: the state blew up at "
+            f"t = {t_bad:.6g} s with dt = {h:g} s; use a smaller --dt")
+    if run.experiment == "valve":
+        theta_true = run.command(t)
+        u = theta_true
+        field_angle = np.zeros_like(t)
+        command_angle = np.zeros_like(t)
+    else:
+        theta_true = q[:, qa["spool_rotation"]]
+        u = run.command(t)
+        field_angle = schedule.at(t)
+        idx = np.clip(np.searchsorted(schedule.command_times, t, side="right") - 1, 0, None)
+        command_angle = schedule.command[idx]
+    # p_c is computed during the step that starts at t_i: states[i+1] holds it
+    pressure = np.concatenate([ps[1:, layout["chamber_pressure"]], ps[-1:, layout["chamber_pressure"]]])
+    s = setup.sensor
+    return SimulationResult(
+        run=run, t=t, u=u,
+        theta=measured(t, theta_true, s["tau_theta"], s["k_theta"]),
+        x=measured(t, x_true, s["tau_x"], s["k_x"]),
+        theta_true=theta_true, x_true=x_true, field_angle=field_angle,
+        command_angle=command_angle, rotor_angle=q[:, qa["rotor"]],
+        chamber_pressure=pressure, slips=ps[:, layout["slips"]].copy(), dt=h,
+    )
+
+
+def report_slips(result: SimulationResult, stream=sys.stderr) -> None:
+    """Say on stderr that steps were lost (a slip is |Z (theta_m - theta_r)| > pi)."""
+    n = result.slip_count
+    if n:
+        Z = result.run.params.Z
+        first = result.t[np.argmax(result.slips > 0)]
+        print(f"valve2d: warning: the stepper lost synchronism {n} time(s) "
+              f"({n} tooth pitch(es) of {360 / Z:g} deg, first at t = {first:.4g} s): "
+              f"steps were lost", file=stream)
