@@ -5,7 +5,8 @@
 <mujoco model="valve2d">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="2.5e-5" integrator="implicitfast" gravity="0 0 0">
-    <flag contact="disable"/>
+    <!-- one axis, no contacts, limits or equality constraints -->
+    <flag contact="disable" constraint="disable"/>
   </option>
   <!-- userdata: phase_current_a, phase_current_b, field_angle, imposed_spool_angle -->
   <size nuserdata="4"/>

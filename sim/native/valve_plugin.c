@@ -204,7 +204,8 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
   double i_a, i_b;
   window_currents(m, v, d, st, &i_a, &i_b);
   double t_e = v2d_stepper_torque(param(m, v, P_T_m), Z, i_a, i_b, rotor);
-  double t_detent = -param(m, v, P_T_d) * sin(4.0 * Z * rotor);
+  double T_d = param(m, v, P_T_d);
+  double t_detent = T_d != 0.0 ? -T_d * sin(4.0 * Z * rotor) : 0.0;
   double w_rotor = d->qvel[v->dof_rotor];
   double w_twist = w_rotor - d->qvel[v->dof_spool];
   double coupling_half = m->tendon_damping[v->coupling] * w_twist;
@@ -222,8 +223,8 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
 
   /* --- spool rotation: Coulomb friction and load torque (section 6) --- */
   double w_spool = d->qvel[v->dof_spool];
-  double s_rot = 0.0;
-  double t_fric = v2d_coulomb(param(m, v, P_T_f), w_spool, 0.01, &s_rot);
+  double s_rot = 0.0, t_fric = 0.0, T_f = param(m, v, P_T_f);
+  if (T_f != 0.0) t_fric = v2d_coulomb(T_f, w_spool, 0.01, &s_rot);
   double s_rot_used = d->ctrl[v->act_spool_damping];
   d->ctrl[v->act_spool_damping] = s_rot;
   d->actuator_force[v->act_spool] =
@@ -242,8 +243,8 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
     s_hyd = area_l * area_l / k_c;
     st[ST_CHAMBER_PRESSURE] = p_c;
   }
-  double s_fric = 0.0;
-  double f_fric = v2d_coulomb(param(m, v, P_F_c), xdot, 1e-4, &s_fric);
+  double s_fric = 0.0, f_fric = 0.0, F_c = param(m, v, P_F_c);
+  if (F_c != 0.0) f_fric = v2d_coulomb(F_c, xdot, 1e-4, &s_fric);
   double f_bridge = area_l * p_c - area_r * bp.p_s;
   st[ST_BRIDGE_FORCE] = f_bridge;
   double slope_used = d->ctrl[v->act_bridge_damping];
