@@ -166,7 +166,7 @@ def _result(item, init, states, off, layout) -> SimulationResult:
     )
 
 
-def report_slips(result: SimulationResult, stream=sys.stderr) -> None:
+def report_slips(result: SimulationResult, stream=None) -> None:
     """Say on stderr that steps were lost (a slip is |Z (theta_m - theta_r)| > pi)."""
     n = result.slip_count
     if n:
@@ -174,4 +174,4 @@ def report_slips(result: SimulationResult, stream=sys.stderr) -> None:
         first = result.t[np.argmax(result.slips > 0)]
         print(f"valve2d: warning: the stepper lost synchronism {n} time(s) "
               f"({n} tooth pitch(es) of {360 / Z:g} deg, first at t = {first:.4g} s): "
-              f"steps were lost", file=stream)
+              f"steps were lost", file=stream or sys.stderr)

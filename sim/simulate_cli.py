@@ -59,24 +59,24 @@ def command_from_args(args, params):
     duration = args.duration
     if args.input:
         command, length = read_command(args.input, args.experiment)
-        duration = duration or length
+        duration = length if duration is None else duration
         label = f"replay of {args.input}"
     elif args.sine:
         amp = check_amplitude(args.sine[0], "sine amplitude")
         f = check_frequency(args.sine[1], nyquist, "sine frequency")
         command, label = Sine(amp * stroke, f), f"sine {amp:g} of full stroke at {f:g} Hz"
-        duration = duration or max(0.05, 5.0 / f)
+        duration = max(0.05, 5.0 / f) if duration is None else duration
     elif args.step is not None:
         amp = check_amplitude(abs(args.step), "step amplitude") * (1 if args.step > 0 else -1)
         command, label = Step(amp * stroke), f"step {amp:g} of full stroke"
-        duration = duration or 0.03
+        duration = 0.03 if duration is None else duration
     else:
         amp = check_amplitude(args.chirp[0], "chirp amplitude")
         f0 = check_frequency(args.chirp[1], nyquist, "chirp start frequency")
         f1 = check_frequency(args.chirp[2], nyquist, "chirp end frequency")
-        duration = duration or 0.5
+        duration = 0.5 if duration is None else duration
         command, label = Chirp(amp * stroke, f0, f1, duration), f"chirp {amp:g} {f0:g}-{f1:g} Hz"
-    if duration is None or not duration > 0:
+    if not duration > 0:
         raise Valve2dError(f"--duration = {duration} s must be positive")
     return command, duration, label
 
