@@ -1,0 +1,100 @@
+"""The MJCF models, menagerie style: each compiles, steps 1 s of valve time under
+random (seeded) commands without a single MuJoCo warning, and stays finite.
+
+The stepping is done twice: once with mujoco.mj_step on one MjData (userdata fed
+from the controller's field schedule, exactly as valve2d.sim.simulate feeds
+the rollout), so that data.warning can be read, and once through `simulate`.
+"""
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from valve2d import PAPER, Effect, Run, simulate
+from valve2d.controllers.microstepping import RateLimitedMicrostepper
+from valve2d.sim.commands import Sampled
+from valve2d.sim.model import build_model, initial_state
+
+P = PAPER
+DURATION_S = 1.0
+# effects that enter the plugin's numerics, at moderate values (oil_compressibility
+# needs a finer step than the default and is left to test_physics.py)
+MODEL_EFFECTS = (
+    Effect("rotary_friction", {"T_f": 0.005}), Effect("load_torque", {"T_L": 0.01}),
+    Effect("detent_torque", {"T_d": 0.005}), Effect("coil_lag", {"tau_e": 1e-4}),
+    Effect("clearance_leakage", {"G_l": 1e-14}), Effect("spool_friction", {"F_c": 5.0}),
+)
+
+
+def random_walk_command(seed: int, duration: float = DURATION_S) -> Sampled:
+    """A random walk of the desired spool angle, sampled every controller period and
+    reflected at the stroke, linearly interpolated in between."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration + P.T, P.T)
+    u = np.empty_like(t)
+    level, stroke = 0.0, P.full_stroke
+    for k, step in enumerate(rng.normal(0.0, 0.5 * P.theta_v, len(t))):
+        level += step
+        if abs(level) > stroke:
+            level = math.copysign(2 * stroke - abs(level), level)
+        u[k] = level
+    return Sampled(t, u)
+
+
+def userdata_schedule(m, experiment, command, n_steps):
+    """The plugin inputs of every step (physics.md 4, valve_plugin.c): window means of the
+    phase currents and the field angle, or the imposed spool angle at mid-step."""
+    h = m.opt.timestep
+    centres = np.arange(n_steps) * h
+    data = np.zeros((n_steps, 4))
+    if experiment == "valve":
+        data[:, 0] = 1.0
+        data[:, 3] = command(centres + 0.5 * h)
+        return data
+    schedule = RateLimitedMicrostepper.from_parameters(P).schedule(command, n_steps * h + h)
+    data[:, 0], data[:, 1], data[:, 2] = schedule.window_means(centres, h, P.Z)
+    return data
+
+
+@pytest.mark.parametrize("effects", [(), MODEL_EFFECTS], ids=["nominal", "with-effects"])
+@pytest.mark.parametrize("experiment", ["digital", "valve"])
+@pytest.mark.parametrize("scene", [True, False], ids=["scene.xml", "valve.xml"])
+def test_model_steps_without_warnings(scene, experiment, effects):
+    m, _ = build_model(P, effects, experiment, scene=scene)
+    d = mujoco.MjData(m)
+    state = initial_state(m)
+    mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    n_steps = int(round(DURATION_S / m.opt.timestep))
+    inputs = userdata_schedule(m, experiment, random_walk_command(seed=7 + scene), n_steps)
+    slide = m.joint("spool_slide").qposadr[0]
+    x = np.empty(n_steps)
+    for i in range(n_steps):
+        d.userdata[:] = inputs[i]
+        mujoco.mj_step(m, d)
+        x[i] = d.qpos[slide]
+    warnings = {mujoco.mjtWarning(k).name: int(d.warning[k].number) for k in range(mujoco.mjtWarning.mjNWARNING)}
+    assert not any(warnings.values()), warnings
+    assert np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))
+    assert np.all(np.isfinite(d.plugin_state)) and np.all(np.isfinite(d.act))
+    assert np.all(np.isfinite(x))
+    # the spool stays within its servo-screw stroke (lead * full stroke, plus margin)
+    assert np.max(np.abs(x)) < 1.5 * P.screw_lead * P.full_stroke
+
+
+@pytest.mark.parametrize("experiment", ["digital", "valve"])
+def test_simulate_random_walk_one_second(experiment):
+    command = random_walk_command(seed=11)
+    r = simulate(Run(command, duration=DURATION_S, experiment=experiment))
+    for name, values in r.columns().items():
+        assert np.all(np.isfinite(values)), name
+    assert len(r.t) == int(round(DURATION_S / r.dt)) + 1
+    if experiment == "digital":
+        # within the stroke and the rate bound the nominal stepper never slips: the rotor
+        # stays within half a tooth pitch pi/Z of the field, the field within dtheta of theta_c
+        assert r.slip_count == 0
+        assert np.max(np.abs(r.rotor_angle - r.field_angle)) < math.pi / P.Z
+        assert np.max(np.abs(r.theta - r.command_angle)) < math.pi / P.Z + P.dtheta
+        assert np.std(r.u) > 0.1 * P.full_stroke     # the walk does cover the stroke
+    # x follows the servo screw: x ~ R tan(beta) theta
+    assert np.corrcoef(r.x, P.screw_lead * r.theta)[0, 1] > 0.99

@@ -1,0 +1,475 @@
+"""The simulator against independent truths: closed forms of physics.md, linear
+theory (python-control), and the physics of each effect of section 6.
+
+Every expected value here is computed in the test from physics.md's formulas,
+not read from valve2d.sim.laws (whose values are checked against them).
+"""
+import math
+
+import control
+import numpy as np
+import pytest
+from scipy.optimize import brentq, curve_fit
+
+from oracle import field_pieces, nrmse, rate_limited_command, segment_area, segment_chord
+from valve2d import PAPER, Effect, Run, Sine, Step, simulate, simulate_batch
+from valve2d.controllers.microstepping import RateLimitedMicrostepper
+from valve2d.sim import laws
+
+P = PAPER
+STROKE = P.full_stroke
+LEAD = P.R * math.tan(P.beta)
+AREA_L = math.pi * P.R**2
+TOOTH_PITCH = 2 * math.pi / P.Z
+
+
+# ---------------------------------------------------------------------------
+# closed forms of physics.md section 3, written here from the text
+# ---------------------------------------------------------------------------
+def flow_gain(p):
+    """K_q = 2 C_d * 2 sqrt(2 r_d h0 - h0^2) * sqrt(p_s / rho)."""
+    return 2 * p.C_d * 2 * math.sqrt(2 * p.r_d * p.h0 - p.h0**2) * math.sqrt(p.p_s / p.rho)
+
+
+def valve_tau(p):
+    """tau_v = A_L / (K_q cos beta)."""
+    return math.pi * p.R**2 / (flow_gain(p) * math.cos(p.beta))
+
+
+def flow_pressure_coefficient(p):
+    """K_c = -d(Q_A - Q_B)/dp_c at the null: 2 C_d A(h0) / (rho sqrt(p_s / rho))."""
+    return 2 * p.C_d * segment_area(p.h0, p.r_d) / (p.rho * math.sqrt(p.p_s / p.rho))
+
+
+def phasor(t, y, f):
+    """Least-squares a*sin + b*cos + c at frequency f -> (amplitude, phase [rad])."""
+    w = 2 * math.pi * f
+    basis = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
+    (a, b, _), *_ = np.linalg.lstsq(basis, y, rcond=None)
+    return math.hypot(a, b), math.atan2(b, a)
+
+
+def whole_periods(t, f, start):
+    """Mask of the samples in the last whole periods after `start`."""
+    n = math.floor((t[-1] - start) * f)
+    return (t >= t[-1] - n / f) & (t <= t[-1])
+
+
+def settled(result, window=2e-3):
+    return result.t >= result.t[-1] - window
+
+
+# ---------------------------------------------------------------------------
+# the crescent (circular segment)
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("area, chord", [(laws.crescent_area, laws.crescent_chord),
+                                         (segment_area, segment_chord)],
+                         ids=["simulator-laws", "oracle"])
+def test_circular_segment_area_limits_and_chord(area, chord):
+    r = P.r_d
+    assert area(0.0, r) == 0.0
+    assert area(2 * r, r) == pytest.approx(math.pi * r**2, rel=1e-12)
+    assert area(r, r) == pytest.approx(0.5 * math.pi * r**2, rel=1e-12)
+    assert area(-1e-4, r) == 0.0 and area(3 * r, r) == pytest.approx(math.pi * r**2, rel=1e-12)
+    # small opening: A ~ (4/3) sqrt(2 r_d) h^1.5
+    h = 1e-4 * r
+    assert area(h, r) == pytest.approx(4 / 3 * math.sqrt(2 * r) * h**1.5, rel=1e-3)
+    for h in np.linspace(0.02, 1.98, 12) * r:
+        step = 1e-6 * r
+        fd = (area(h + step, r) - area(h - step, r)) / (2 * step)
+        assert chord(h, r) == pytest.approx(2 * math.sqrt(2 * r * h - h * h), rel=1e-12)
+        assert fd == pytest.approx(chord(h, r), rel=1e-6)
+
+
+def test_laws_time_constant_matches_the_formula():
+    # hand numbers: chord(h0) = 1.0038 mm, sqrt(p_s/rho) = 155.4 m/s -> K_q = 0.1903 m^2/s
+    assert flow_gain(P) == pytest.approx(0.19026, rel=1e-4)
+    assert laws.null_flow_gain(P) == pytest.approx(flow_gain(P), rel=1e-12)
+    assert laws.valve_time_constant(P) == pytest.approx(valve_tau(P), rel=1e-12)
+    assert valve_tau(P) == pytest.approx(8.526e-4, rel=1e-3)
+    for ps in (5e6, 21e6, 35e6):
+        q = P.replace(p_s=ps)
+        assert laws.valve_time_constant(q) == pytest.approx(valve_tau(q), rel=1e-12)
+
+
+# ---------------------------------------------------------------------------
+# the valve experiment: first-order x/theta = R tan(beta) / (tau_v s + 1)
+# ---------------------------------------------------------------------------
+def _first_order_step_fit(t, x, target):
+    def model(t, gain, tau, t0):
+        return gain * target * (1 - np.exp(-np.clip(t - t0, 0, None) / tau))
+    (gain, tau, t0), _ = curve_fit(model, t, x, p0=[1.0, 1e-3, 0.0])
+    return gain, tau, t0
+
+
+STEP_THETA_RAD = 1e-4   # e cos(beta) = 0.4 um << h0 = 110 um: small signal
+
+
+def test_valve_small_step_time_constant():
+    tau_v = valve_tau(P)
+    r = simulate(Run(Step(STEP_THETA_RAD), duration=10 * tau_v, experiment="valve"))
+    target = LEAD * STEP_THETA_RAD
+    gain, tau, _ = _first_order_step_fit(r.t, r.x, target)
+    assert tau == pytest.approx(tau_v, rel=0.02)
+    assert gain == pytest.approx(1.0, rel=2e-3)     # k_a loads it by ~1e-4
+    # 63 % time, interpolated on the samples
+    t63 = np.interp(1 - math.exp(-1), r.x / r.x[-1], r.t)
+    assert t63 == pytest.approx(tau_v, rel=0.02)
+
+
+def test_valve_small_sine_at_the_corner_frequency():
+    tau_v = valve_tau(P)
+    f = 1 / (2 * math.pi * tau_v)            # 187 Hz: gain 1/sqrt(2), phase -45 deg
+    r = simulate(Run(Sine(STEP_THETA_RAD, f), duration=0.06, experiment="valve"))
+    m = whole_periods(r.t, f, 10 * tau_v)
+    a_in, ph_in = phasor(r.t[m], LEAD * r.u[m], f)
+    a_out, ph_out = phasor(r.t[m], r.x[m], f)
+    assert a_out / a_in == pytest.approx(1 / math.sqrt(2), rel=0.02)
+    assert math.degrees(ph_out - ph_in) == pytest.approx(-45.0, abs=1.0)
+
+
+def test_supply_pressure_scales_tau_v_as_inverse_sqrt():
+    ps = P.p_s / 4                           # tau_v doubles
+    runs = [Run(Step(STEP_THETA_RAD), duration=0.02, experiment="valve", effects=effects)
+            for effects in ((), (Effect("supply_pressure", {"p_s": ps}),))]
+    taus = [_first_order_step_fit(r.t, r.x, LEAD * STEP_THETA_RAD)[1] for r in simulate_batch(runs)]
+    assert taus[1] / taus[0] == pytest.approx(2.0, rel=0.02)
+    assert taus[1] == pytest.approx(valve_tau(P.replace(p_s=ps)), rel=0.02)
+
+
+# ---------------------------------------------------------------------------
+# the stepper: w_m = sqrt(T_m Z / J_g), xi_m = (B_r + B_s) / (2 sqrt(J_g T_m Z))
+# ---------------------------------------------------------------------------
+def _second_order_step(t, gain, w, xi, t0, target):
+    s = np.clip(t - t0, 0, None)
+    wd = w * math.sqrt(1 - xi**2)
+    return gain * target * (1 - np.exp(-xi * w * s) * (np.cos(wd * s) + xi / math.sqrt(1 - xi**2) * np.sin(wd * s)))
+
+
+def _rotary_modes(p, k_t):
+    """Natural frequencies [rad/s] and damping ratios of the linearised rotor + coupling +
+    spool (magnetic stiffness T_m Z on the rotor, B_r, B_s, c_t), low mode first."""
+    J = np.diag([p.J_g - p.J_s, p.J_s])
+    K = np.array([[p.T_m * p.Z + k_t, -k_t], [-k_t, k_t]])
+    C = np.array([[p.B_r + p.c_t, -p.c_t], [-p.c_t, p.c_t + p.B_s]])
+    A = np.block([[np.zeros((2, 2)), np.eye(2)], [-np.linalg.solve(J, K), -np.linalg.solve(J, C)]])
+    wn, zeta, poles = control.damp(control.ss(A, np.zeros((4, 1)), np.eye(4), 0), doprint=False)
+    order = np.argsort(wn)[::2]
+    return wn[order], zeta[order], poles[order]
+
+
+def test_stepper_small_signal_resonance_and_damping():
+    w_m = math.sqrt(P.T_m * P.Z / P.J_g)                       # 2449 rad/s = 390 Hz
+    xi_m = (P.B_r + P.B_s) / (2 * math.sqrt(P.J_g * P.T_m * P.Z))  # 0.35
+    amp = 1e-4                                                 # Z amp = 0.005 rad: linear
+    r = simulate(Run(Step(amp), duration=0.008, mode="smooth"))
+    (gain, w, xi, _), _ = curve_fit(lambda t, g, w, xi, t0: _second_order_step(t, g, w, xi, t0, amp),
+                                    r.t, r.theta, p0=[1.0, w_m, xi_m, 0.0])
+    assert w == pytest.approx(w_m, rel=0.03)
+    assert xi == pytest.approx(xi_m, rel=0.10)
+    # the compliant coupling shifts the rigid-body mode slightly: the 2-DOF linear model
+    wn, zeta, _ = _rotary_modes(P, P.k_t)
+    assert w == pytest.approx(wn[0], rel=0.01)
+    assert xi == pytest.approx(zeta[0], rel=0.05)
+    assert gain == pytest.approx(1.0, rel=0.01)
+
+
+# ---------------------------------------------------------------------------
+# the controller: rate limiter and PWM
+# ---------------------------------------------------------------------------
+def _commands_mid_sample(r):
+    """theta_c[k] read from the result in the middle of each sample."""
+    T = r.run.params.T
+    k = np.arange(int(r.t[-1] / T))
+    return k * T, np.interp(k * T + 0.5 * T, r.t, r.command_angle)
+
+
+def test_rate_limiter_passes_a_slow_sine_and_clips_a_fast_one():
+    slow = Sine(0.25 * STROKE, 20.0)     # max slope 3.9 rad/s << theta_v/T = 31.4 rad/s
+    fast = Sine(STROKE, 150.0)           # max slope 118 rad/s: clipped
+    rs, rf = simulate_batch([Run(slow, duration=0.05), Run(fast, duration=0.05)])
+    tk, cs = _commands_mid_sample(rs)
+    np.testing.assert_allclose(cs, slow(tk), atol=1e-12)
+    tk, cf = _commands_mid_sample(rf)
+    increments = np.diff(np.concatenate([[0.0], cf]))
+    assert np.max(np.abs(increments)) == pytest.approx(P.theta_v, rel=1e-9)
+    assert np.mean(np.isclose(np.abs(increments), P.theta_v, rtol=1e-9)) > 0.5
+    # where it clips, the slope is theta_v / T, and it never exceeds it
+    assert np.max(np.abs(increments)) / P.T <= P.theta_v / P.T * (1 + 1e-9)
+    # the simulator's controller equals the limiter re-derived from physics.md 4
+    np.testing.assert_allclose(cf, rate_limited_command(P, fast(tk)), atol=1e-12)
+    # a command beyond the stroke is held at +-N_0 dtheta
+    big = RateLimitedMicrostepper.from_parameters(P).rate_limited_command(2 * STROKE * np.ones(30))
+    assert big[-1] == pytest.approx(STROKE) and big.max() <= STROKE
+
+
+def test_pwm_schedule_realises_the_fractional_command():
+    command = Sine(0.3 * STROKE, 70.0)
+    sched = RateLimitedMicrostepper.from_parameters(P).schedule(command, 0.02)
+    bp, vals = sched.breakpoints, sched.values
+    steps = vals / P.dtheta
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-9)   # field only on step positions
+    cumulative = np.concatenate([[0.0], np.cumsum(vals[:-1] * np.diff(bp))])
+    tk = sched.command_times[:-1]
+    mean = (np.interp(tk + P.T, bp, cumulative) - np.interp(tk, bp, cumulative)) / P.T
+    np.testing.assert_allclose(mean, sched.command[:-1], atol=1e-12)
+    # and equals the oracle's re-derived pieces
+    pieces, _, _ = field_pieces(P, command, 0.02)
+    mid = np.array([0.5 * (a + b) for a, b, _ in pieces])
+    np.testing.assert_allclose(sched.at(mid), [v for *_, v in pieces], atol=1e-12)
+
+
+def test_pwm_averaging_converges_in_the_timestep():
+    command = Sine(0.25 * STROKE, 150.0)
+    coarse, fine = simulate_batch([Run(command, duration=0.04),
+                                   Run(command, duration=0.04, dt=2.5e-6)])
+    assert coarse.dt == pytest.approx(10 * fine.dt)
+    assert nrmse(coarse.theta, fine.theta[::10]) < 0.005
+    assert nrmse(coarse.x, fine.x[::10]) < 0.005
+
+
+# ---------------------------------------------------------------------------
+# slip detection (|Z (theta_m - theta_r)| > pi)
+# ---------------------------------------------------------------------------
+def test_no_slip_for_the_nominal_set():
+    runs = [Run(Step(STROKE), duration=0.02), Run(Step(-STROKE), duration=0.02),
+            Run(Sine(STROKE, 150.0), duration=0.03), Run(Sine(0.25 * STROKE, 300.0), duration=0.03)]
+    results = simulate_batch(runs)
+    for r in results:
+        assert r.slip_count == 0
+        assert np.max(np.abs(P.Z * (r.field_angle - r.rotor_angle))) < math.pi
+    for r in results[:2]:   # the steps come home
+        assert r.theta[-1] == pytest.approx(r.u[-1], rel=1e-3)
+
+
+def test_slips_detected_beyond_the_rate_bound():
+    fast = P.replace(theta_v=10 * P.theta_v)       # 314 rad/s >> slew limit T_m/B_r = 70 rad/s
+    step, sine = simulate_batch([Run(Step(0.75 * STROKE), duration=0.03, params=fast),
+                                 Run(Sine(STROKE, 150.0), duration=0.03, params=fast)])
+    assert step.slip_count > 0 and sine.slip_count > 0
+    # a slipped rotor comes to rest a whole number of tooth pitches from the command
+    teeth = (step.u[-1] - step.theta[-1]) / TOOTH_PITCH
+    assert abs(teeth) >= 0.99 and teeth == pytest.approx(round(teeth), abs=0.01)
+    assert abs(round(teeth)) == step.slip_count
+    # and the nominal rate limit brings the same step home
+    nominal = simulate(Run(Step(0.75 * STROKE), duration=0.03))
+    assert nominal.slip_count == 0
+    assert nominal.theta[-1] == pytest.approx(0.75 * STROKE, rel=1e-3)
+
+
+# ---------------------------------------------------------------------------
+# effects (physics.md section 6)
+# ---------------------------------------------------------------------------
+def test_rotary_friction_adds_the_coulomb_lag():
+    """While the spool turns (|theta'| >> 0.01 rad/s) the Coulomb torque T_f is held by the
+    stepper lag asin(T_f/T_m)/Z plus the coupling twist T_f/k_t. Smooth mode: in PWM the
+    field's 2 kHz dither reverses the spool speed within each sample and the mean friction
+    torque is smaller (that case is checked against the ODE oracle in test_oracle.py)."""
+    T_f, f = 0.02, 10.0
+    command = Sine(0.25 * STROKE, f)          # spool speed up to 2 rad/s
+    friction = (Effect("rotary_friction", {"T_f": T_f}),)
+    base, fric, base_pwm, fric_pwm = simulate_batch([
+        Run(command, duration=0.2, mode="smooth"), Run(command, duration=0.2, mode="smooth", effects=friction),
+        Run(command, duration=0.2), Run(command, duration=0.2, effects=friction)])
+    c = np.cos(2 * math.pi * f * base.t)
+    moving = (np.abs(c) > 0.5) & (base.t > 0.05)
+    lag = -np.mean((fric.theta - base.theta)[moving] * np.sign(c[moving]))
+    expected = math.asin(T_f / P.T_m) / P.Z + T_f / P.k_t
+    assert lag == pytest.approx(expected, rel=0.02)
+    lag_pwm = -np.mean((fric_pwm.theta - base_pwm.theta)[moving] * np.sign(c[moving]))
+    assert 0 < lag_pwm < 0.6 * lag
+    # small motions are reduced: a 1 % stroke sine barely moves against the friction
+    small = Sine(0.01 * STROKE, f)
+    b, s = simulate_batch([Run(small, duration=0.2, mode="smooth"),
+                           Run(small, duration=0.2, mode="smooth", effects=friction)])
+    m = whole_periods(b.t, f, 0.05)
+    assert phasor(s.t[m], s.theta[m], f)[0] < 0.9 * phasor(b.t[m], b.theta[m], f)[0]
+
+
+def test_load_torque_static_offset():
+    runs = []
+    for T_L in (0.02, -0.02, 0.05):
+        runs.append(Run(Step(2 * P.dtheta), duration=0.03, effects=(Effect("load_torque", {"T_L": T_L}),)))
+    for r, T_L in zip(simulate_batch(runs), (0.02, -0.02, 0.05)):
+        offset = np.mean((r.theta - 2 * P.dtheta)[settled(r)])
+        expected = -(math.asin(T_L / P.T_m) / P.Z + T_L / P.k_t)   # ~ -T_L/(T_m Z) for small T_L
+        assert offset == pytest.approx(expected, rel=0.01)
+        assert np.sign(offset) == -np.sign(T_L)
+        x_end = np.mean(r.x[settled(r)])
+        assert x_end == pytest.approx(LEAD * (2 * P.dtheta + expected), rel=2e-3)
+
+
+def test_detent_torque_periodic_static_error():
+    T_d = 0.01
+    period = 2 * math.pi / (4 * P.Z)                     # detent period of the rotor angle
+    fields = np.linspace(0.0, 2 * period, 13)[1:]
+    runs = [Run(Step(f), duration=0.03, mode="smooth", effects=(Effect("detent_torque", {"T_d": T_d}),))
+            for f in fields]
+    errors, expected = [], []
+    for r, f in zip(simulate_batch(runs), fields):
+        errors.append(np.mean((r.rotor_angle - f)[settled(r)]))
+        # static torque balance T_m sin(Z (theta_m - theta_r)) = T_d sin(4 Z theta_r)
+        rest = brentq(lambda th: P.T_m * math.sin(P.Z * (f - th)) - T_d * math.sin(4 * P.Z * th),
+                      f - 0.5 / P.Z, f + 0.5 / P.Z)
+        expected.append(rest - f)
+    errors, expected = np.array(errors), np.array(expected)
+    amplitude = np.max(np.abs(expected))
+    assert amplitude == pytest.approx(T_d / (P.T_m * P.Z), rel=0.1)
+    np.testing.assert_allclose(errors, expected, atol=0.02 * amplitude)
+    # periodic in the rotor angle with period 2 pi / (4 Z): fields one period apart agree
+    np.testing.assert_allclose(errors[6:], errors[:6], atol=0.02 * amplitude)
+
+
+def test_coil_lag_adds_first_order_phase_lag():
+    tau_e, f, amp = 2e-4, 200.0, 0.002          # Z amp = 0.1 rad: small signal
+    command = Sine(amp, f)
+    base, lag = simulate_batch([Run(command, duration=0.05, mode="smooth"),
+                                Run(command, duration=0.05, mode="smooth",
+                                    effects=(Effect("coil_lag", {"tau_e": tau_e}),))])
+    m = whole_periods(base.t, f, 0.02)
+    a0, ph0 = phasor(base.t[m], base.theta[m], f)
+    a1, ph1 = phasor(lag.t[m], lag.theta[m], f)
+    wt = 2 * math.pi * f * tau_e
+    assert math.degrees(ph0 - ph1) == pytest.approx(math.degrees(math.atan(wt)), abs=0.5)   # 14.1 deg
+    assert a1 / a0 == pytest.approx(1 / math.sqrt(1 + wt**2), rel=0.02)
+
+
+def test_coupling_compliance_torsional_resonance():
+    k_t = 20.0
+    w_formula = math.sqrt(k_t * (1 / P.J_r + 1 / P.J_s))       # 7600 rad/s = 1210 Hz
+    _, _, poles = _rotary_modes(P, k_t)
+    w_damped = abs(poles[1].imag)                              # B_r damps it: xi = 0.09
+    r = simulate(Run(Step(1e-4), duration=0.02, mode="smooth",
+                     effects=(Effect("coupling_compliance", {"k_t": k_t}),)))
+    twist = r.rotor_angle - r.theta_true
+    sel = r.t > 2e-4
+    y = twist[sel] - np.mean(twist[sel])
+    n_fft = 1 << 20
+    spectrum = np.abs(np.fft.rfft(y * np.hanning(len(y)), n_fft))
+    freq = np.fft.rfftfreq(n_fft, r.dt)
+    band = freq > 700.0
+    f_peak = freq[band][np.argmax(spectrum[band])]
+    assert 2 * math.pi * f_peak == pytest.approx(w_formula, rel=0.03)
+    assert 2 * math.pi * f_peak == pytest.approx(w_damped, rel=0.01)
+    # the nominal stiff coupling has no such mode near there: its twist is far smaller
+    nominal = simulate(Run(Step(1e-4), duration=0.02, mode="smooth"))
+    assert np.std((nominal.rotor_angle - nominal.theta_true)[sel]) < 0.2 * np.std(y)
+
+
+def test_clearance_leakage_static_spool_offset():
+    G_l = 2e-14                                        # m^3/(s Pa)
+    r = simulate(Run(lambda t: np.zeros_like(np.asarray(t, dtype=float)), duration=0.01,
+                     experiment="valve", effects=(Effect("clearance_leakage", {"G_l": G_l}),)))
+    k = P.C_d * math.sqrt(2 / P.rho)
+
+    def residual(x):   # theta = 0: e = -x; p_c from the spool's force balance at rest
+        p_c = (0.5 * AREA_L * P.p_s + P.k_a * x) / AREA_L
+        de = -x * math.cos(P.beta)
+        q_a = k * segment_area(P.h0 + de, P.r_d) * math.sqrt(P.p_s - p_c)
+        q_b = k * segment_area(P.h0 - de, P.r_d) * math.sqrt(p_c)
+        return q_a - q_b - G_l * p_c
+
+    x_rest = brentq(residual, -1e-4, 0.0, xtol=1e-15)
+    # linear estimate: e = G_l (p_s/2) / (K_q cos beta) ~ 1.6 um
+    assert -x_rest == pytest.approx(G_l * 0.5 * P.p_s / (flow_gain(P) * math.cos(P.beta)), rel=0.02)
+    assert np.mean(r.x[settled(r)]) == pytest.approx(x_rest, rel=0.01)
+    assert np.mean(r.chamber_pressure[settled(r)]) == pytest.approx(
+        0.5 * P.p_s + P.k_a * x_rest / AREA_L, rel=1e-6)
+
+
+def _compressible_valve_tf(p, bulk):
+    """x/theta of the linearised pilot stage with oil compliance V_0/B:
+    A_L s x = K_x (lead theta - x) - (K_c + V_0 s / B) p,  m s^2 x = A_L p - k_a x - b_x s x."""
+    K_x = flow_gain(p) * math.cos(p.beta)
+    K_c = flow_pressure_coefficient(p)
+    V_0, A, m = AREA_L * p.L_V, AREA_L, p.m_s
+    den = [V_0 * m / (bulk * A), K_c * m / A + V_0 * p.b_x / (bulk * A),
+           A + K_c * p.b_x / A + V_0 * p.k_a / (bulk * A), K_x + K_c * p.k_a / A]
+    return control.tf([K_x * LEAD], den)
+
+
+OIL_BULK_PA = 3e8          # above the stability bound L_V K_x / K_c = 2.0e8 Pa
+
+
+def test_oil_compressibility_hydraulic_resonance():
+    """With soft oil, x rings at w_h = sqrt(B A_L^2 / (V_0 m_s)) (5.4 kHz at B = 3e8 Pa) on
+    top of the first-order response; a fine timestep (w_h dt = 0.08) resolves it."""
+    G = _compressible_valve_tf(P, OIL_BULK_PA)
+    poles = control.poles(G)
+    w_h = math.sqrt(OIL_BULK_PA * AREA_L**2 / (AREA_L * P.L_V * P.m_s))
+    assert np.max(np.abs(poles.imag)) == pytest.approx(w_h, rel=0.01)
+    oil = (Effect("oil_compressibility", {"bulk_modulus": OIL_BULK_PA}),)
+    r, r0 = simulate_batch([Run(Step(STEP_THETA_RAD), duration=0.005, experiment="valve", effects=oil, dt=2.5e-6),
+                            Run(Step(STEP_THETA_RAD), duration=0.005, experiment="valve", dt=2.5e-6)])
+    _, linear = control.step_response(G * STEP_THETA_RAD, r.t)
+    effect = nrmse(r0.x, linear)
+    assert effect > 0.01
+    assert nrmse(r.x, linear) < 0.1 * effect
+    ringing = r.x - r0.x
+    n_fft = 1 << 18
+    freq = np.fft.rfftfreq(n_fft, r.dt)
+    f_peak = freq[np.argmax(np.abs(np.fft.rfft(ringing * np.hanning(len(ringing)), n_fft)))]
+    assert 2 * math.pi * f_peak == pytest.approx(w_h, rel=0.02)
+
+
+@pytest.mark.xfail(strict=True, reason="default dt = 25 us gives w_h dt = 0.84 at B = 3e8 Pa (1.8 at "
+                   "1.4e9 Pa): the oil-column resonance is not resolved and the x error (2 % NRMSE) "
+                   "exceeds the effect itself; see the report of tests/test_physics.py")
+def test_oil_compressibility_resolved_at_the_default_timestep():
+    G = _compressible_valve_tf(P, OIL_BULK_PA)
+    oil = (Effect("oil_compressibility", {"bulk_modulus": OIL_BULK_PA}),)
+    r, r0 = simulate_batch([Run(Step(STEP_THETA_RAD), duration=0.005, experiment="valve", effects=oil),
+                            Run(Step(STEP_THETA_RAD), duration=0.005, experiment="valve")])
+    _, linear = control.step_response(G * STEP_THETA_RAD, r.t)
+    assert nrmse(r.x, linear) < 0.25 * nrmse(r0.x, linear)
+
+
+def test_oil_below_the_stability_bound_self_oscillates():
+    """Routh on the cubic: stable iff B > L_V K_x / K_c (b_x = 0, k_a negligible)."""
+    bound = P.L_V * flow_gain(P) * math.cos(P.beta) / flow_pressure_coefficient(P)
+    assert bound == pytest.approx(1.98e8, rel=0.01)
+    assert np.max(control.poles(_compressible_valve_tf(P, 0.5 * bound)).real) > 0
+    assert np.max(control.poles(_compressible_valve_tf(P, 1.5 * bound)).real) < 0
+    oil = (Effect("oil_compressibility", {"bulk_modulus": 0.5 * bound}),)
+    r = simulate(Run(Step(STEP_THETA_RAD), duration=0.01, experiment="valve", effects=oil, dt=2.5e-6))
+    err = r.x - LEAD * STEP_THETA_RAD
+    early, late = (r.t > 2e-3) & (r.t < 3e-3), r.t > 9e-3
+    assert np.std(err[late]) > 3 * np.std(err[early])
+
+
+def test_spool_friction_adds_a_pressure_offset_lag():
+    """Coulomb force F_c on the hydraulically stiff spool: the bridge holds it with
+    dp = F_c/A_L, i.e. an extra servo-screw error K_c F_c / (A_L K_x) against the motion."""
+    F_c = 50.0
+    f = 20.0
+    command = Sine(0.25 * STROKE, f)          # spool speed up to 0.02 m/s >> 1e-4 m/s
+    base, fric = simulate_batch([Run(command, duration=0.1, experiment="valve"),
+                                 Run(command, duration=0.1, experiment="valve",
+                                     effects=(Effect("spool_friction", {"F_c": F_c}),))])
+    direction = np.sign(np.cos(2 * math.pi * f * base.t))
+    moving = (np.abs(np.cos(2 * math.pi * f * base.t)) > 0.5) & (base.t > 0.01)
+    lag = -np.mean((fric.x - base.x)[moving] * direction[moving])
+    expected = flow_pressure_coefficient(P) * F_c / (AREA_L * flow_gain(P) * math.cos(P.beta))
+    assert lag == pytest.approx(expected, rel=0.05)     # 2.2 um
+
+
+def test_sensor_delay_shifts_the_measured_signals():
+    tau_x, tau_theta = 0.5e-3, 0.25e-3          # 20 and 10 samples at dt = 25 us
+    command = Sine(0.25 * STROKE, 150.0)
+    base, late = simulate_batch([Run(command, duration=0.02),
+                                 Run(command, duration=0.02, effects=(Effect(
+                                     "sensor_delay", {"tau_x": tau_x, "tau_theta": tau_theta}),))])
+    nx, nth = round(tau_x / base.dt), round(tau_theta / base.dt)
+    np.testing.assert_allclose(late.x[nx:], base.x[:-nx], rtol=0, atol=1e-12 * np.max(np.abs(base.x)))
+    np.testing.assert_allclose(late.theta[nth:], base.theta[:-nth], rtol=0, atol=1e-12 * STROKE)
+    np.testing.assert_array_equal(late.x_true, base.x_true)     # the valve itself is unchanged
+
+
+def test_sensor_gain_scales_the_measured_signals():
+    command = Sine(0.25 * STROKE, 150.0)
+    base, scaled = simulate_batch([Run(command, duration=0.02),
+                                   Run(command, duration=0.02, effects=(Effect(
+                                       "sensor_gain", {"k_x": 1.1, "k_theta": 0.95}),))])
+    np.testing.assert_allclose(scaled.x, 1.1 * base.x, rtol=1e-12)
+    np.testing.assert_allclose(scaled.theta, 0.95 * base.theta, rtol=1e-12)
+    np.testing.assert_array_equal(scaled.theta_true, base.theta_true)
