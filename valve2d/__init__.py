@@ -13,6 +13,14 @@ Python API (notebooks)::
 """
 __version__ = "0.1.0"
 
+import os as _os
+import sys as _sys
+
+# Off-screen rendering on a headless Linux machine: MuJoCo picks its GL backend
+# when first imported, so choose EGL before anything imports it.
+if _sys.platform.startswith("linux") and not _os.environ.get("DISPLAY"):
+    _os.environ.setdefault("MUJOCO_GL", "egl")
+
 from valve2d.sim.commands import Chirp, Sampled, Sine, Step  # noqa: E402
 from valve2d.sim.effects import Effect  # noqa: E402
 from valve2d.sim.parameters import PAPER, PAPER_AS_PRINTED, ValveParameters  # noqa: E402

@@ -23,6 +23,7 @@
     <geom name="floor" size="0.2 0.2 0.01" pos="0 0 -0.02" type="plane" material="groundplane"
           contype="0" conaffinity="0"/>
     <camera name="side" pos="4e-3 -0.055 0.012" xyaxes="1 0 0 0 0.2 1" fovy="40"/>
+    <camera name="land" pos="-2.5e-3 -0.0277 0.0033" xyaxes="1 0 0 0 0.139 0.990" fovy="45"/>
     <camera name="close" pos="0 -0.03 0.004" xyaxes="1 0 0 0 0.13 1" fovy="35"/>
   </worldbody>
 </mujoco>

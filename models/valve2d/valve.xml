@@ -84,8 +84,9 @@
             material="steel"/>
       <geom name="shaft" class="visual" type="cylinder" size="2e-3 8e-3" pos="18e-3 0 0"
             zaxis="1 0 0" material="steel"/>
-      <geom name="hole_a" class="hole" pos="2.28e-3 -6.0e-3 0" material="supply"/>
-      <geom name="hole_b" class="hole" pos="-2.28e-3 -6.0e-3 0" material="tank"/>
+      <!-- holes A (supply) and B (tank) straddle the groove, each overlapping it by h0 normal to its edge -->
+      <geom name="hole_a" class="hole" pos="2.0635e-3 -6.0e-3 0" material="supply"/>
+      <geom name="hole_b" class="hole" pos="-2.0635e-3 -6.0e-3 0" material="tank"/>
       <geom name="index_mark" class="visual" type="box" size="9e-3 0.25e-3 0.25e-3"
             pos="0 0 6.05e-3" material="mark"/>
     </body>
