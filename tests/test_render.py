@@ -135,7 +135,7 @@ def test_unwritable_path_is_one_line(sine_run, tmp_path):
 def test_bad_frame_time_and_camera(sine_run, tmp_path):
     with pytest.raises(Valve2dError, match=r"time 0\.5 s is outside the run \(0 to 0\.04 s\)"):
         render.render_frame(sine_run, 0.5, tmp_path / "f.png")
-    with pytest.raises(Valve2dError, match=r"unknown camera 'top' \(scene\.xml has: side, close\)"):
+    with pytest.raises(Valve2dError, match=r"unknown camera 'top' \(scene\.xml has: side, land, close\)"):
         render.render_frame(sine_run, 0.01, tmp_path / "f.png", camera="top", width=64, height=64)
 
 
