@@ -94,8 +94,7 @@ def stability_limit(setup: PhysicsSetup) -> tuple[float, str]:
         "coupling torsion": math.sqrt(p.k_t * (1.0 / j_r + 1.0 / p.J_s)),
     }
     if n["oil_compressible"] > 0.5:
-        modes["oil column (hydraulic natural frequency)"] = math.sqrt(
-            p.bulk_modulus * p.end_area**2 / (p.chamber_volume * p.m_s))
+        modes["oil column (hydraulic natural frequency)"] = hydraulic_natural_frequency(p)
     name, omega = max(modes.items(), key=lambda kv: kv[1])
     limit, which = 2.0 / omega, name
     tau_v = valve_time_constant(p)
@@ -104,13 +103,35 @@ def stability_limit(setup: PhysicsSetup) -> tuple[float, str]:
     return limit, which
 
 
+_OIL_COLUMN_ACCURACY = 0.2   # omega_h * dt when oil_compressibility is on and dt is not given
+
+
+def hydraulic_natural_frequency(p: ValveParameters) -> float:
+    """omega_h = sqrt(bulk_modulus A_L^2 / (V_0 m_s)) [rad/s]: the oil column in the
+    left chamber against the spool mass (paper: 1e4..1e5 Hz)."""
+    return math.sqrt(p.bulk_modulus * p.end_area**2 / (p.chamber_volume * p.m_s))
+
+
+def default_timestep(setup: PhysicsSetup) -> float:
+    """The certified DEFAULT_TIMESTEP_S, or, with oil_compressibility on, the largest
+    T/n with omega_h dt <= 0.2: the semi-implicit oil-column update is only first-order
+    accurate and the 5-12 kHz mode must be resolved (measured: at omega_h dt = 0.84 the
+    x error exceeds the effect itself)."""
+    dt = DEFAULT_TIMESTEP_S
+    if setup.numerics["oil_compressible"] > 0.5:
+        wanted = _OIL_COLUMN_ACCURACY / hydraulic_natural_frequency(setup.params)
+        if wanted < dt:
+            dt = setup.params.T / math.ceil(setup.params.T / wanted)
+    return dt
+
+
 def build_model(params: ValveParameters, effects: tuple[Effect, ...] = (),
                 experiment: str = "digital", dt: float | None = None,
                 scene: bool = False) -> tuple[mujoco.MjModel, PhysicsSetup]:
     """Compile the valve and apply `params` and `effects` to the compiled model."""
     setup = physics_setup(params, effects, experiment)
     p = setup.params
-    dt = DEFAULT_TIMESTEP_S if dt is None else float(dt)
+    dt = default_timestep(setup) if dt is None else float(dt)
     if not (math.isfinite(dt) and dt > 0):
         raise Valve2dError(f"--dt = {dt} s must be a positive number")
     if dt > p.T / 2:

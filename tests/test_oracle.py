@@ -114,14 +114,10 @@ def test_effects_match_the_oracle(effect, experiment, command, duration, dt, mov
             assert error < 0.2 * effect_size, signal
 
 
-@pytest.mark.parametrize("fraction", [
-    0.02,
-    pytest.param(0.2, marks=pytest.mark.xfail(strict=True, reason=(
-        "imposed step beyond the opening (e cos(beta) ~ h0): in the first 25 us step the spool "
-        "velocity overshoots to 0.98 m/s (quasi-static ~0.2 m/s) because the implicit damping is "
-        "the bridge slope at the old velocity (hole B shut, p_c = p_s: A_L^2/K_c ~ 3.5 N s/m "
-        "against a 1.2 kN force); x jumps 24 um instead of 3.7 um, NRMSE 7.8 % over 5 ms"))),
-], ids=["2pct", "20pct"])
+# Imposed steps far beyond the opening (e cos(beta) > h0: one hole shut, p_c at p_s)
+# used to overshoot when the implicit damping was linearised at the old velocity;
+# the plugin now solves the slide's implicit step exactly.
+@pytest.mark.parametrize("fraction", [0.02, 0.05, 0.2, 0.5], ids=["2pct", "5pct", "20pct", "50pct"])
 def test_valve_experiment_step_matches_the_oracle(fraction):
     command = Step(fraction * STROKE)
     r = simulate(Run(command, duration=0.005, experiment="valve"))

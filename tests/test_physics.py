@@ -412,16 +412,20 @@ def test_oil_compressibility_hydraulic_resonance():
     assert 2 * math.pi * f_peak == pytest.approx(w_h, rel=0.02)
 
 
-@pytest.mark.xfail(strict=True, reason="default dt = 25 us gives w_h dt = 0.84 at B = 3e8 Pa (1.8 at "
-                   "1.4e9 Pa): the oil-column resonance is not resolved and the x error (2 % NRMSE) "
-                   "exceeds the effect itself; see the report of tests/test_physics.py")
 def test_oil_compressibility_resolved_at_the_default_timestep():
+    """With oil_compressibility on and no dt given, the timestep resolves the oil
+    column (omega_h dt <= 0.2; at the 25 us default omega_h dt = 0.84 here and the x
+    error exceeded the effect itself)."""
     G = _compressible_valve_tf(P, OIL_BULK_PA)
     oil = (Effect("oil_compressibility", {"bulk_modulus": OIL_BULK_PA}),)
     r, r0 = simulate_batch([Run(Step(STEP_THETA_RAD), duration=0.005, experiment="valve", effects=oil),
                             Run(Step(STEP_THETA_RAD), duration=0.005, experiment="valve")])
+    w_h = math.sqrt(OIL_BULK_PA * AREA_L**2 / (AREA_L * P.L_V * P.m_s))
+    assert w_h * r.dt <= 0.2 + 1e-12
     _, linear = control.step_response(G * STEP_THETA_RAD, r.t)
-    assert nrmse(r.x, linear) < 0.25 * nrmse(r0.x, linear)
+    effect = nrmse(np.interp(r.t, r0.t, r0.x), linear)
+    assert effect > 0.01
+    assert nrmse(r.x, linear) < 0.25 * effect
 
 
 def test_oil_below_the_stability_bound_self_oscillates():

@@ -57,26 +57,27 @@ double v2d_chamber_net_inflow(const v2d_bridge_params* p, double e, double p_c,
 }
 
 /* Safeguarded Newton for a strictly decreasing scalar function f(p) = 0. */
-typedef double (*decreasing_fn)(const void* ctx, double p, double* dfdp);
-
-static double solve_decreasing(decreasing_fn f, const void* ctx, double guess,
-                               double scale) {
-  double lo = guess - scale, hi = guess + scale, d;
-  int k;
-  for (k = 0; k < 60 && f(ctx, lo, &d) < 0.0; k++) lo -= (hi - lo);
-  for (k = 0; k < 60 && f(ctx, hi, &d) > 0.0; k++) hi += (hi - lo);
-  double pc = clip(guess, lo, hi);
-  double tol = 1e-12 * scale;
-  for (k = 0; k < 100; k++) {
-    double fp = f(ctx, pc, &d);
-    if (fp == 0.0) return pc;
-    if (fp > 0.0) lo = pc; else hi = pc;
-    double next = (d < 0.0) ? pc - fp / d : 0.5 * (lo + hi);
-    if (!(next > lo && next < hi)) next = 0.5 * (lo + hi);
-    if (fabs(next - pc) <= tol || hi - lo <= tol) return next;
-    pc = next;
+double v2d_solve_decreasing(v2d_decreasing_fn f, const void* ctx, double guess,
+                            double scale) {
+  double lo = -INFINITY, hi = INFINITY, d = 0.0;
+  double x = guess, step = scale, tol = 1e-12 * scale;
+  for (int k = 0; k < 200; k++) {
+    double fx = f(ctx, x, &d);
+    if (fx == 0.0) return x;
+    if (fx > 0.0) lo = x; else hi = x;
+    double next = (d < 0.0) ? x - fx / d : NAN;
+    if (!(next > lo && next < hi)) {
+      if (isinf(lo) || isinf(hi)) {      /* grow the bracket */
+        next = isinf(hi) ? x + step : x - step;
+        step *= 2.0;
+      } else {
+        next = 0.5 * (lo + hi);            /* bisect */
+      }
+    }
+    if (fabs(next - x) <= tol) return next;
+    x = next;
   }
-  return pc;
+  return x;
 }
 
 typedef struct {
@@ -162,7 +163,7 @@ double v2d_chamber_pressure(const v2d_bridge_params* p, double e,
   int closed = leak_free_pressure(p, a_a, a_b, q, &pc);
   if (!closed || p->G_l > 0.0) {
     chamber_ctx c = {p, e, q, 0.0, 0.0};
-    pc = solve_decreasing(incompressible_residual, &c, closed ? pc : p_guess,
+    pc = v2d_solve_decreasing(incompressible_residual, &c, closed ? pc : p_guess,
                           0.5 * p->p_s);
   }
   if (flow_pressure_coef) {
@@ -189,7 +190,7 @@ double v2d_chamber_pressure_step(const v2d_bridge_params* p, double e,
   double area_l = M_PI * p->R * p->R;
   chamber_ctx c = {p, e, area_l * spool_velocity, h * bulk_modulus / volume,
                    p_now};
-  return solve_decreasing(compressible_residual, &c, p_now, 0.5 * p->p_s);
+  return v2d_solve_decreasing(compressible_residual, &c, p_now, 0.5 * p->p_s);
 }
 
 double v2d_stepper_torque(double T_m, int Z, double i_a, double i_b,

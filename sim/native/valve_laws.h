@@ -80,6 +80,13 @@ double v2d_stepper_torque(double T_m, int Z, double i_a, double i_b,
  * F/v_scale * sech^2(v/v_scale) (rotary_friction, spool_friction). */
 double v2d_coulomb(double F, double v, double v_scale, double* slope);
 
+/* Root of a strictly decreasing scalar function f (f(ctx, p, &dfdp)) by a
+ * safeguarded Newton iteration: the bracket is grown from guess +- scale, and
+ * a Newton step that leaves it is replaced by bisection. */
+typedef double (*v2d_decreasing_fn)(const void* ctx, double p, double* dfdp);
+double v2d_solve_decreasing(v2d_decreasing_fn f, const void* ctx, double guess,
+                            double scale);
+
 #ifdef __cplusplus
 }
 #endif

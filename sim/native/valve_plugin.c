@@ -74,6 +74,7 @@ typedef struct {
   int dof_rotor, dof_spool, dof_slide;   /* qvel addresses */
   int qpos_rotor, qpos_spool, qpos_slide;
   int coupling;                          /* tendon id of the elastic coupling */
+  int jnt_slide;
 } valve_instance;
 
 static double param(const mjModel* m, const valve_instance* v, int k) {
@@ -122,6 +123,7 @@ static int valve_init(const mjModel* m, mjData* d, int instance) {
   v->dof_rotor = m->jnt_dofadr[j_rotor];
   v->dof_spool = m->jnt_dofadr[j_spool];
   v->dof_slide = m->jnt_dofadr[j_slide];
+  v->jnt_slide = j_slide;
   v->qpos_rotor = m->jnt_qposadr[j_rotor];
   v->qpos_spool = m->jnt_qposadr[j_spool];
   v->qpos_slide = m->jnt_qposadr[j_slide];
@@ -174,20 +176,47 @@ static void window_currents(const mjModel* m, const valve_instance* v,
   *i_b = cmd_b + (st[ST_CURRENT_B] - cmd_b) * w;
 }
 
-static double servo_screw_error(const mjModel* m, const valve_instance* v,
-                                const mjData* d, double lead) {
-  /* e at the middle of the step (t + h/2), predicted with the current
-   * velocities: with MuJoCo's semi-implicit Euler the new velocity acts over
-   * [t, t+h], so the quasi-static bridge velocity belongs to its midpoint. */
-  double h = m->opt.timestep;
-  double theta;
-  if (param(m, v, P_valve_experiment) > 0.5) {
-    theta = d->userdata[3];
-  } else {
-    theta = d->qpos[v->qpos_spool] + 0.5 * h * d->qvel[v->dof_spool];
-  }
-  double x = d->qpos[v->qpos_slide] + 0.5 * h * d->qvel[v->dof_slide];
-  return lead * theta - x;
+/* Spool angle at the middle of the step, t + h/2: imposed (valve experiment)
+ * or predicted with the current velocity. */
+static double spool_angle_mid(const mjModel* m, const valve_instance* v,
+                              const mjData* d) {
+  if (param(m, v, P_valve_experiment) > 0.5) return d->userdata[3];
+  return d->qpos[v->qpos_spool] + 0.5 * m->opt.timestep * d->qvel[v->dof_spool];
+}
+
+/* The slide's implicit step, incompressible oil. With the spool velocity v1
+ * over the step [t, t+h] (MuJoCo: x1 = x0 + h v1) the servo-screw error at the
+ * step's midpoint is e(v1) = lead theta_mid - (x0 + h v1 / 2) and
+ *   m (v1 - v0)/h = A_L p_c(e(v1), v1) - A_R p_s + F_spring(x0) - b_x v1
+ *                   - F_c tanh(v1/1e-4)
+ * is solved for v1 (strictly increasing in v1: a unique root). This is the
+ * implicit midpoint rule for the valve's slow first-order mode and backward
+ * Euler for the stiff hydraulic damping (time constant m A_L^-2 K_c ~ 2 us),
+ * exact however far the bridge is from its null. */
+typedef struct {
+  const v2d_bridge_params* bp;
+  double lead, theta_mid, x0, v0, mass, h, f_spring, b_x, F_c;
+  double p_c, k_c, s_fric;   /* outputs at the last evaluation */
+} slide_step;
+
+static double slide_residual(const void* vctx, double v1, double* dgdv) {
+  slide_step* c = (slide_step*)vctx;
+  double area_l = M_PI * c->bp->R * c->bp->R;
+  double e = c->lead * c->theta_mid - (c->x0 + 0.5 * c->h * v1);
+  double k_c;
+  double p = v2d_chamber_pressure(c->bp, e, v1, c->p_c, &k_c);
+  double s_fric = 0.0, f_fric = 0.0;
+  if (c->F_c != 0.0) f_fric = v2d_coulomb(c->F_c, v1, 1e-4, &s_fric);
+  c->p_c = p;
+  c->k_c = k_c;
+  c->s_fric = s_fric;
+  double force = area_l * p - 0.5 * area_l * c->bp->p_s + c->f_spring -
+                 c->b_x * v1 + f_fric;
+  /* slope: d/dv1 of (force - inertia), negative; the e-dependence through
+   * h/2 is estimated from the bridge's null gain (Newton only; the bracket
+   * makes the root exact) */
+  *dgdv = -(c->mass / c->h + c->b_x + area_l * area_l / k_c + s_fric);
+  return force - c->mass * (v1 - c->v0) / c->h;
 }
 
 static void valve_compute(const mjModel* m, mjData* d, int instance,
@@ -232,24 +261,43 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
       m->dof_damping[v->dof_spool] * w_spool + coupling_half;
 
   /* --- hydraulic bridge on the spool slide (section 3) --- */
-  double xdot = d->qvel[v->dof_slide];
-  double e = servo_screw_error(m, v, d, lead);
-  double p_c, s_hyd = 0.0;
+  double h = m->opt.timestep;
+  double x0 = d->qpos[v->qpos_slide], v0 = d->qvel[v->dof_slide];
+  /* the slide's inertia: the spool body's mass (it has no child bodies) */
+  double mass = m->body_mass[m->jnt_bodyid[v->jnt_slide]] +
+                m->dof_armature[v->dof_slide];
+  double b_x = m->dof_damping[v->dof_slide];      /* physical b_x, implicit */
+  double f_spring = -m->jnt_stiffness[v->jnt_slide] *
+                    (x0 - m->qpos_spring[v->qpos_slide]);
+  double slope_used = d->ctrl[v->act_bridge_damping];
+  double F_c = param(m, v, P_F_c);
+  double v1, slope_new, p_c;
   if (param(m, v, P_oil_compressible) > 0.5) {
+    /* p_c is a state (advanced in valve_advance); only friction is stiff */
     p_c = st[ST_CHAMBER_PRESSURE];
+    double s_fric = 0.0, f_fric = 0.0;
+    if (F_c != 0.0) f_fric = v2d_coulomb(F_c, v0, 1e-4, &s_fric);
+    slope_new = s_fric;
+    double force = area_l * p_c - area_r * bp.p_s + f_fric;
+    d->actuator_force[v->act_bridge] = force + slope_used * v0;
+    v1 = v0;  /* unused */
   } else {
-    double k_c;
-    p_c = v2d_chamber_pressure(&bp, e, xdot, st[ST_CHAMBER_PRESSURE], &k_c);
-    s_hyd = area_l * area_l / k_c;
+    slide_step c = {&bp, lead, spool_angle_mid(m, v, d), x0, v0, mass, h,
+                    f_spring, b_x, F_c, st[ST_CHAMBER_PRESSURE], 0.0, 0.0};
+    v1 = v2d_solve_decreasing(slide_residual, &c, v0, 0.1);
+    double dummy;
+    slide_residual(&c, v1, &dummy);   /* outputs at the root */
+    p_c = c.p_c;
+    slope_new = area_l * area_l / c.k_c + c.s_fric;
+    /* the force that makes MuJoCo's implicit update land exactly on v1:
+     * (mass + h (slope_new + b_x)) (v1 - v0) = h (F - slope_used v0 + f_spring - b_x v0) */
+    d->actuator_force[v->act_bridge] =
+        (v1 - v0) * (mass + h * (slope_new + b_x)) / h + slope_used * v0 -
+        f_spring + b_x * v0;
     st[ST_CHAMBER_PRESSURE] = p_c;
   }
-  double s_fric = 0.0, f_fric = 0.0, F_c = param(m, v, P_F_c);
-  if (F_c != 0.0) f_fric = v2d_coulomb(F_c, xdot, 1e-4, &s_fric);
-  double f_bridge = area_l * p_c - area_r * bp.p_s;
-  st[ST_BRIDGE_FORCE] = f_bridge;
-  double slope_used = d->ctrl[v->act_bridge_damping];
-  d->ctrl[v->act_bridge_damping] = s_hyd + s_fric;
-  d->actuator_force[v->act_bridge] = f_bridge + f_fric + slope_used * xdot;
+  d->ctrl[v->act_bridge_damping] = slope_new;
+  st[ST_BRIDGE_FORCE] = area_l * p_c - area_r * bp.p_s;
 
   if (!isfinite(d->actuator_force[v->act_bridge]) ||
       !isfinite(d->actuator_force[v->act_stepper])) {
