@@ -100,39 +100,40 @@ def convergence(dts, amplitudes=(0.1, 0.25, 1.0), f=300.0, duration=0.04, dt_ref
     return rows
 
 
-def oracle_comparison(valve_errors_target=None):
-    """valve2d vs scipy solve_ivp (tests/oracle.py) on a 25 % sine at 150 Hz and a 25 % step."""
+def oracle_comparison():
+    """valve2d vs scipy solve_ivp (tests/oracle.py, an independent implementation of the
+    same equations) on a 25 % sine at 150 Hz and a 25 % step, at equal accuracy: the
+    reference is the oracle at rtol 1e-9; the oracle's rtol is loosened as far as its
+    error stays no larger than valve2d's at the default timestep."""
     sys.path.insert(0, str(HERE.parent / "tests"))
     try:
         import oracle  # the test-only independent implementation
     except ImportError:
         return None
     out = []
-    for label, cmd, duration in (("25 % sine 150 Hz", Sine(0.25 * PAPER.full_stroke, 150.0), 0.05),
-                                 ("25 % step", Step(0.25 * PAPER.full_stroke), 0.03)):
+    for label, cmd, duration in (("25 % sine 150 Hz, 50 ms", Sine(0.25 * PAPER.full_stroke, 150.0), 0.05),
+                                 ("25 % step, 30 ms", Step(0.25 * PAPER.full_stroke), 0.03)):
         t_eval = np.linspace(0.0, duration, 2001)
-        ref = simulate(Run(cmd, duration, dt=1e-6))
-        ref_th, ref_x = np.interp(t_eval, ref.t, ref.theta), np.interp(t_eval, ref.t, ref.x)
+        ref = oracle.oracle_simulate(PAPER, cmd, duration, t_eval, rtol=1e-9)
 
         def err(th, x):
-            return max(np.sqrt(np.mean((th - ref_th) ** 2) / np.mean(ref_th ** 2)),
-                       np.sqrt(np.mean((x - ref_x) ** 2) / np.mean(ref_x ** 2)))
+            return max(np.sqrt(np.mean((th - ref.theta) ** 2) / np.mean(ref.theta ** 2)),
+                       np.sqrt(np.mean((x - ref.x) ** 2) / np.mean(ref.x ** 2)))
 
         run = Run(cmd, duration)
-        wall_v = best_of(lambda: simulate(run), repeats=3)
+        wall_v = best_of(lambda: simulate(run), repeats=5)
         r = simulate(run)
         e_v = err(np.interp(t_eval, r.t, r.theta), np.interp(t_eval, r.t, r.x))
-        best = None
-        for rtol in (1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 1e-6):
+        chosen = None
+        for rtol in (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 1e-6, 1e-7):
             t0 = time.perf_counter()
             o = oracle.oracle_simulate(PAPER, cmd, duration, t_eval, rtol=rtol)
             wall_o = time.perf_counter() - t0
-            e_o = err(o["theta"], o["x"])
-            best = (rtol, wall_o, e_o)
-            if e_o <= e_v:
+            chosen = (rtol, wall_o, err(o.theta, o.x))
+            if chosen[2] <= e_v:
                 break
-        out.append({"case": label, "valve2d_s": wall_v, "valve2d_err": e_v, "rtol": best[0],
-                    "scipy_s": best[1], "scipy_err": best[2], "ratio": best[1] / wall_v})
+        out.append({"case": label, "valve2d_s": wall_v, "valve2d_err": e_v, "rtol": chosen[0],
+                    "scipy_s": chosen[1], "scipy_err": chosen[2], "ratio": chosen[1] / wall_v})
     return out
 
 
@@ -167,9 +168,10 @@ def main(argv=None):
     lines.append("")
     oc = oracle_comparison()
     if oc:
-        lines += ["## valve2d vs scipy solve_ivp (Radau, same equations) at equal accuracy", "",
-                  "Error = max NRMSE of theta, x against a dt = 1 us valve2d reference; solve_ivp's rtol "
-                  "is loosened until its error is no better than valve2d's.", "",
+        lines += ["## valve2d vs scipy solve_ivp (tests/oracle.py, same equations) at equal accuracy", "",
+                  "Error = max NRMSE of theta and x against the oracle at rtol 1e-9; the oracle "
+                  "(scipy LSODA, restarted at every PWM edge) is run at the loosest rtol whose error "
+                  "is no larger than valve2d's at the default timestep.", "",
                   "| case | valve2d wall [s] | valve2d err [%] | solve_ivp rtol | solve_ivp wall [s] | "
                   "solve_ivp err [%] | speed-up (goal >= 50) |", "|---|---|---|---|---|---|---|"]
         for r in oc:
