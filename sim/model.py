@@ -159,6 +159,9 @@ def build_model(params: ValveParameters, effects: tuple[Effect, ...] = (),
     m.tendon_damping[coupling] = 0.5 * p.c_t   # trapezoidal, as above
     for name, value in setup.numerics.items():
         m.numeric(f"valve2d/{name}").data[0] = value
+    # recompute the model's derived constants from the new inertias (measured: without
+    # this MuJoCo 4.0.1 keeps the compiled J_r in the mass matrix)
+    mujoco.mj_setConst(m, mujoco.MjData(m))
     return m, setup
 
 
