@@ -12,7 +12,7 @@ import pytest
 from scipy.optimize import brentq, curve_fit
 
 from oracle import field_pieces, nrmse, rate_limited_command, segment_area, segment_chord
-from valve2d import PAPER, Effect, Run, Sine, Step, simulate, simulate_batch
+from valve2d import PAPER, PAPER_AS_PRINTED, Effect, Run, Sine, Step, simulate, simulate_batch
 from valve2d.controllers.microstepping import RateLimitedMicrostepper
 from valve2d.sim import laws
 
@@ -158,11 +158,16 @@ def _rotary_modes(p, k_t):
     return wn[order], zeta[order], poles[order]
 
 
-def test_stepper_small_signal_resonance_and_damping():
+@pytest.mark.parametrize("params", [P, PAPER_AS_PRINTED, P.replace(J_g=4e-6, B_r=4e-3)],
+                         ids=["paper", "paper-as-printed", "other-inertia"])
+def test_stepper_small_signal_resonance_and_damping(params):
+    """w_m = sqrt(T_m Z / J_g) (390 Hz for the default set, 123 Hz as printed): the
+    inertia written into the compiled model really is the one the dynamics see."""
+    P = params
     w_m = math.sqrt(P.T_m * P.Z / P.J_g)                       # 2449 rad/s = 390 Hz
     xi_m = (P.B_r + P.B_s) / (2 * math.sqrt(P.J_g * P.T_m * P.Z))  # 0.35
     amp = 1e-4                                                 # Z amp = 0.005 rad: linear
-    r = simulate(Run(Step(amp), duration=0.008, mode="smooth"))
+    r = simulate(Run(Step(amp), duration=0.008 * math.sqrt(P.J_g / 1.5e-6), params=P, mode="smooth"))
     (gain, w, xi, _), _ = curve_fit(lambda t, g, w, xi, t0: _second_order_step(t, g, w, xi, t0, amp),
                                     r.t, r.theta, p0=[1.0, w_m, xi_m, 0.0])
     assert w == pytest.approx(w_m, rel=0.03)
