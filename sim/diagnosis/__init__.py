@@ -1,0 +1,18 @@
+"""Mismatch diagnosis of a recording set (recordings.md, physics.md section 6).
+
+    from valve2d.sim.diagnosis import diagnose
+    outcome = diagnose("campaign/")      # outcome.result is the recordings.md JSON
+
+Modules, in the order a diagnosis uses them: `describe` (what each recording
+is), `replay` (simulating model specs on the recordings), `noise` (noise
+estimate, band limit, tolerances), `residuals` (aligned, band-limited
+comparison and score), `localize` (where the residual lives), `hypotheses`
+(the vocabulary as fit candidates), `fit` (least squares, intervals),
+`select` (split, screening, judgement), `discriminate` (the experiment that
+separates equal explanations), `signatures` (data-driven shapes for an
+unexplained residual), `engine` (the whole diagnosis), `report` (Markdown and
+figures), `cli` (`valve2d diagnose`).
+"""
+from .engine import Outcome, diagnose
+
+__all__ = ["Outcome", "diagnose"]

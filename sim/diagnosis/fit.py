@@ -1,0 +1,273 @@
+"""Fitting hypotheses: bounded nonlinear least squares on batched rollouts.
+
+The residual is residuals.Evaluation.vector (band-limited, aligned, weighted
+by noise plus model-form floor) over the fit split; parameters are fitted in
+z = log(value) (or value/scale for signed and delay knobs) with
+scipy.optimize.least_squares (trust-region reflective, bounds). The
+finite-difference Jacobian is computed here: all perturbed models of one
+iteration go to MuJoCo in one batch, which keeps both cores busy, and the
+time-shift nuisance is re-optimised inside every evaluation.
+
+Why not mujoco.sysid: it is the natural tool (its `calculate_intervals` is the
+Jacobian covariance used below, and it supports custom rollouts), but in this
+environment it does not import (its optional dependencies `absl`/`colorama` are
+absent and the project may not add dependencies), and its parameters are
+written into an MjSpec, whereas valve2d's parameters reach the plugin through
+`model.build_model` and the controller schedule; a custom rollout would have
+left little of it in use.
+
+Intervals (95 %): the sandwich covariance of the least-squares estimate,
+
+    Cov(z) = (J^T J)^-1 [sum_b tau_b v_b J_b^T J_b] (J^T J)^-1,
+
+with, per comparison block b, v_b the residual variance per sample at the
+optimum (noise plus whatever misfit remains, so a poor fit widens the
+interval) and tau_b its integrated autocorrelation time (band-limited and
+systematic residuals are not independent sample to sample). A rolled-out
+model is also not exactly smooth in its parameters (stick-slip, PWM edges
+against integration steps): a 7-point profile of the cost along each
+parameter measures that roughness and widens the interval by it
+(_profile_jitter); both parts are reported. A parameter whose
+interval spans more than a factor e (log knobs) or that sits on its bound is
+flagged as not identifiable; so is one correlated |rho| > 0.98 with another.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .residuals import Evaluation, evaluate
+
+_BAD_RESIDUAL = 1e3
+
+
+@dataclass
+class Context:
+    """What every fit needs: the replayer, the comparison targets, budgets."""
+
+    replayer: object
+    targets: list
+    progress: object = None
+
+
+@dataclass
+class FitResult:
+    hypotheses: tuple            # Hypothesis objects, in order
+    values: tuple                # fitted value per hypothesis (natural units)
+    spec: object                 # the fitted model
+    evaluation: Evaluation       # on the fit split, at the fit's timestep
+    dt: float
+    interval95: tuple = ()       # (lo, hi) per value: statistical + numerical roughness
+    interval95_statistical: tuple = ()
+    profile_jitter_z: tuple = ()
+    spec_base: object = None     # the model the hypotheses are applied to
+    identifiable: tuple = ()
+    notes: list = field(default_factory=list)
+    nfev: int = 0
+    converged: bool = True
+
+    @property
+    def score(self) -> float:
+        return self.evaluation.score
+
+    def params(self) -> dict:
+        return {h.knob.name: v for h, v in zip(self.hypotheses, self.values)}
+
+
+def build_spec(base, hyps, values):
+    spec = base
+    for h, v in zip(hyps, values):
+        spec = h.apply(spec, v)
+    return spec
+
+
+def evaluate_values(ctx: Context, base, hyps, values_list, indices, dt, shift=None) -> list[Evaluation]:
+    """Evaluations of several value sets of the same hypotheses (one batch)."""
+    specs = [build_spec(base, hyps, vals) for vals in values_list]
+    preds = ctx.replayer.predict(specs, indices, dt)
+    return [evaluate(ctx.targets, p, indices, shift) for p in preds]
+
+
+def _autocorr_time(r: np.ndarray, max_lag: int = 50) -> float:
+    r = r - np.mean(r)
+    var = float(np.dot(r, r))
+    if var <= 0 or len(r) < 8:
+        return 1.0
+    tau = 1.0
+    for k in range(1, min(max_lag, len(r) // 4)):
+        rho = float(np.dot(r[:-k], r[k:])) / var
+        if rho < 0.05:
+            break
+        tau += 2.0 * rho
+    return tau
+
+
+def fit(ctx: Context, base, hyps, starts, indices, dt, max_nfev: int = 12) -> FitResult:
+    """Least-squares fit of the knobs of `hyps` (jointly) from each start; best kept."""
+    knobs = [h.knob for h in hyps]
+    lo = np.array([k.z_bounds[0] for k in knobs])
+    hi = np.array([k.z_bounds[1] for k in knobs])
+    width = None
+    best = None
+    total_nfev = 0
+    for start in starts:
+        z0 = np.clip(np.array([k.to_z(v) for k, v in zip(knobs, start)]), lo + 1e-9, hi - 1e-9)
+        memo = {}
+
+        def values_of(z):
+            return tuple(k.from_z(float(zi)) for k, zi in zip(knobs, z))
+
+        def evaluate_z(zs):
+            todo = [tuple(z) for z in zs if tuple(z) not in memo]
+            if todo:
+                evs = evaluate_values(ctx, base, hyps, [values_of(z) for z in todo], indices, dt)
+                for z, ev in zip(todo, evs):
+                    memo[z] = ev
+            return [memo[tuple(z)] for z in zs]
+
+        def vector(ev):
+            nonlocal width
+            if ev.failed:
+                return np.full(width, _BAD_RESIDUAL)
+            v = ev.vector(ctx.targets)
+            width = len(v)
+            return v
+
+        first = evaluate_z([z0])[0]
+        if first.failed:
+            continue
+        vector(first)
+
+        def fun(z):
+            return vector(evaluate_z([z])[0])
+
+        def jac(z):
+            steps = []
+            for j, k in enumerate(knobs):
+                h = k.fd_step(z[j])
+                if z[j] + h > hi[j]:
+                    h = -h
+                zz = z.copy()
+                zz[j] += h
+                steps.append((zz, h))
+            evs = evaluate_z([z] + [zz for zz, _ in steps])
+            f0 = vector(evs[0])
+            return np.column_stack([(vector(ev) - f0) / h for ev, (_, h) in zip(evs[1:], steps)])
+
+        sol = least_squares(fun, z0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
+                            max_nfev=max_nfev, xtol=1e-5, ftol=1e-6, gtol=1e-8)
+        total_nfev += sol.nfev
+        ev = evaluate_z([sol.x])[0]
+        if best is None or ev.score < best[1].score:
+            best = (sol, ev, values_of(sol.x))
+    if best is None:
+        raise FloatingPointError("every start of the fit failed to simulate")
+    sol, ev, values = best
+    result = FitResult(tuple(hyps), values, build_spec(base, hyps, values), ev, dt, nfev=total_nfev,
+                       converged=bool(sol.status > 0), spec_base=base)
+    _intervals(ctx, result, sol, knobs, lo, hi, indices, dt, jac)
+    return result
+
+
+def _intervals(ctx, result: FitResult, sol, knobs, lo, hi, indices, dt, jac) -> None:
+    z = sol.x
+    J = jac(z)
+    ev = result.evaluation
+    r = ev.vector(ctx.targets)
+    n_par = len(knobs)
+    JtJ = J.T @ J
+    meat = np.zeros((n_par, n_par))
+    for _, sl in ev.block_slices(ctx.targets):
+        rb, Jb = r[sl], J[sl]
+        if len(rb) == 0:
+            continue
+        v = float(np.mean(rb**2))
+        meat += _autocorr_time(rb) * v * (Jb.T @ Jb)
+    try:
+        bread = np.linalg.pinv(JtJ, rcond=1e-12)
+    except np.linalg.LinAlgError:
+        bread = np.full_like(JtJ, np.inf)
+    cov = bread @ meat @ bread
+    sens = np.sqrt(np.maximum(np.diag(JtJ), 0.0))
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    jitter = _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, float(r @ r))
+    intervals, ident, stat = [], [], []
+    for j, k in enumerate(knobs):
+        half_stat = 1.96 * sd[j] if sens[j] > 1e-12 else math.inf
+        half = math.hypot(half_stat, jitter[j]) if math.isfinite(half_stat) else math.inf
+        stat.append((k.from_z(z[j] - half_stat), k.from_z(z[j] + half_stat)) if math.isfinite(half_stat)
+                    else (math.nan, math.nan))
+        zlo, zhi = z[j] - half, z[j] + half
+        intervals.append((k.from_z(max(zlo, -700.0)) if math.isfinite(zlo) else (0.0 if k.log else -math.inf),
+                          k.from_z(min(zhi, 700.0)) if math.isfinite(zhi) else math.inf))
+        ok = True
+        span = (hi[j] - lo[j])
+        if not math.isfinite(half) or (k.log and half > 1.0) or (not k.log and half > 0.25 * span):
+            ok = False
+            result.notes.append(f"{k.name}: not identifiable from these recordings "
+                                f"(95 % interval {_fmt(intervals[-1][0])} .. {_fmt(intervals[-1][1])} {k.unit})")
+        if min(z[j] - lo[j], hi[j] - z[j]) < 1e-3 * span:
+            ok = False
+            result.notes.append(f"{k.name}: the fit ends on its bound {_fmt(k.from_z(z[j]))} {k.unit}")
+        ident.append(ok)
+    if n_par > 1 and np.all(np.isfinite(cov)):
+        d = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+        corr = cov / np.outer(d, d)
+        for a in range(n_par):
+            for b in range(a + 1, n_par):
+                if abs(corr[a, b]) > 0.98:
+                    ident[a] = ident[b] = False
+                    result.notes.append(f"{knobs[a].name} and {knobs[b].name} are correlated "
+                                        f"(rho = {corr[a, b]:+.3f}): only a combination is identified")
+    result.interval95 = tuple(intervals)
+    result.interval95_statistical = tuple(stat)
+    result.profile_jitter_z = tuple(float(v) for v in jitter)
+    result.identifiable = tuple(ident)
+
+
+def _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, ssr0) -> np.ndarray:
+    """Numerical roughness of the cost along each knob, as an extra half-width in z.
+
+    A rolled-out model is not an exactly smooth function of its parameters
+    (stick-slip at reversals, PWM edges crossing integration steps): the cost
+    is sampled at z* + k d, k = -3..3, d = max(sd, 0.2 % of the value), a
+    parabola is fitted, and the half-width within which the scatter about it
+    (RMS sigma_J) and the parabola's own minimum z_0 can move the optimum,
+    sqrt(2 sigma_J / a + (z_0 - z*)^2), is added in quadrature to the
+    statistical 95 % half-width."""
+    out = np.zeros(len(knobs))
+    base = [result.hypotheses, list(result.values)]
+    for j, k in enumerate(knobs):
+        if not np.isfinite(sd[j]):
+            continue
+        d = max(sd[j], 0.002 if k.log else 0.002 * max(abs(z[j]), 1e-3))
+        ks = [kk for kk in (-3, -2, -1, 1, 2, 3) if lo[j] <= z[j] + kk * d <= hi[j]]
+        if len(ks) < 3:
+            continue
+        values = []
+        for kk in ks:
+            v = list(base[1])
+            v[j] = k.from_z(z[j] + kk * d)
+            values.append(v)
+        evs = evaluate_values(ctx, result.spec_base, list(base[0]), values, indices, dt)
+        xs = np.array([0.0] + [kk * d for kk in ks])
+        ys = np.array([ssr0] + [float(np.sum(ev.vector(ctx.targets) ** 2)) if not ev.failed else np.nan
+                                for ev in evs])
+        ok = np.isfinite(ys)
+        if ok.sum() < 4:
+            continue
+        a, b, c = np.polyfit(xs[ok], ys[ok], 2)
+        scatter = float(np.sqrt(np.mean((ys[ok] - np.polyval([a, b, c], xs[ok])) ** 2)))
+        if a <= 0:
+            out[j] = 3 * d
+            continue
+        z0 = -b / (2 * a)
+        out[j] = math.sqrt(2.0 * scatter / a + z0**2)
+    return out
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}" if math.isfinite(v) else ("inf" if v > 0 else "-inf")

@@ -1,0 +1,356 @@
+"""Where the residual lives: per signal, per recording, in frequency and over
+the cycle.
+
+For every comparison block (one recording, one signal) of an evaluation:
+
+- its NRMSE, the part noise explains and the excess;
+- the frequency band holding 80 % of the residual's energy (10th to 90th
+  percentile of its spectrum; for a chirp, of the instantaneous frequency of
+  the input at the times the residual energy sits);
+- for sine dwells (steady window): the first-harmonic response of recorded vs
+  simulated (gain error, phase error; describe.harmonics), and the residual's
+  energy in DC, the fundamental, odd (3, 5, 7) and even (2, 4, 6) harmonics;
+- over the cycle (phase of the simulated signal's fundamental): "velocity
+  reversals" within 30 deg of the stroke extremes, "mid-stroke" within 30 deg
+  of the zero crossings (highest velocity), "flanks" in between; each is a
+  third of the time, so a share above 1/3 is a concentration;
+- start-up transient (before describe.settle_time) against steady state; for
+  steps, before / during (15 ms) / after the step;
+- periodicity in the spool angle with the step dtheta, the detent pitch
+  2 pi/(4Z) or the tooth pitch 2 pi/Z: the share of the residual that
+  sin/cos(2 pi k theta/P), k = 1, 2, explain, compared with two control
+  periods (0.73 P, 1.37 P) so that plain harmonic distortion is not mistaken
+  for a rotor-angle pattern.
+
+Shares across recordings use relative energies (excess NRMSE^2), so each
+recording counts equally whatever its amplitude.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .describe import harmonics, steady_window
+
+_REGION_HALF_WIDTH_DEG = 30.0
+_STEP_TRANSIENT_S = 0.015
+_CONCENTRATED = 1.3          # share / time share above this: the residual concentrates there
+_PERIODIC_SHARE = 0.3
+_LOCATED_MIN_SHARE = 0.1
+
+
+@dataclass
+class BlockFeatures:
+    index: int
+    signal: str
+    label: str
+    kind: str
+    experiment: str
+    amplitude_frac: float
+    frequency_hz: float | None
+    nrmse: float
+    excess_nrmse: float
+    noise_nrmse: float
+    significant: bool
+    band_hz: tuple
+    harmonic_shares: dict = field(default_factory=dict)
+    top_harmonics: list = field(default_factory=list)
+    gain_error: float | None = None
+    phase_error_deg: float | None = None
+    region_shares: dict = field(default_factory=dict)
+    transient_share: float | None = None
+    transient_time: float | None = None
+    periodic: dict = field(default_factory=dict)
+
+    @property
+    def energy(self) -> float:
+        return self.excess_nrmse**2
+
+
+def _spectral_band(t, r, lo_q=0.1, hi_q=0.9):
+    if len(r) < 8:
+        return (0.0, 0.0)
+    dt = t[1] - t[0]
+    spec = np.abs(np.fft.rfft(r * np.hanning(len(r)))) ** 2
+    f = np.fft.rfftfreq(len(r), dt)
+    c = np.cumsum(spec)
+    if c[-1] <= 0:
+        return (0.0, 0.0)
+    c /= c[-1]
+    return (float(f[np.searchsorted(c, lo_q)]), float(f[min(np.searchsorted(c, hi_q), len(f) - 1)]))
+
+
+def _instantaneous_frequency(t, u):
+    uc = u - np.median(u)
+    s = np.signbit(uc)
+    idx = np.nonzero(s[1:] != s[:-1])[0]
+    if len(idx) < 4:
+        return None
+    tz = t[idx]
+    fz = 0.5 / np.diff(tz)
+    return np.interp(t, 0.5 * (tz[1:] + tz[:-1]), fz)
+
+
+def _periodicity(theta, r, pitch):
+    def share(P):
+        X = [np.ones_like(theta)]
+        for k in (1, 2):
+            X += [np.sin(2 * np.pi * k * theta / P), np.cos(2 * np.pi * k * theta / P)]
+        X = np.column_stack(X)
+        coef, *_ = np.linalg.lstsq(X, r, rcond=None)
+        sst = float(np.sum((r - np.mean(r)) ** 2))
+        return 1.0 - float(np.sum((r - X @ coef) ** 2)) / sst if sst > 0 else 0.0
+    main = share(pitch)
+    control = max(share(0.73 * pitch), share(1.37 * pitch))
+    return main, control
+
+
+def block_features(targets, ev, preds, indices, params) -> list[BlockFeatures]:
+    """Features of every block of `ev` (preds aligned with `indices`)."""
+    pred_of = dict(zip(indices, preds))
+    pitches = {"step dtheta": params.dtheta, "detent pitch 2pi/(4Z)": 2 * np.pi / (4 * params.Z),
+               "tooth pitch 2pi/Z": 2 * np.pi / params.Z}
+    out = []
+    for (i, sig), b in ev.blocks.items():
+        tg = targets[i]
+        info = tg.info
+        t, r = tg.t, b.residual
+        pred = pred_of[i]
+        sim = np.interp(t - ev.shift, pred.t, getattr(pred, sig))
+        bf = BlockFeatures(
+            i, sig, info.label, info.kind, info.experiment, info.amplitude_frac, info.frequency_hz,
+            b.excess.nrmse, b.excess.excess_nrmse, b.excess.noise_nrmse,
+            b.excess.exceeds(0.0), _spectral_band(t, r))
+        rec = tg.band.apply(tg.recorded[sig])
+        simf = tg.band.apply(sim)
+        if info.kind == "sine" and info.frequency_hz:
+            f = info.frequency_hz
+            m = steady_window(info, t)
+            tw, rw = t[m], r[m]
+            c = harmonics(tw, rw, f, 7)
+            total = float(np.mean(rw**2)) + 1e-300
+            e = {k: (abs(c[k]) ** 2 if k == 0 else 0.5 * abs(c[k]) ** 2) for k in range(8)}
+            shares = {"DC": e[0] / total, "fundamental": e[1] / total,
+                      "odd harmonics (3f, 5f, 7f)": (e[3] + e[5] + e[7]) / total,
+                      "even harmonics (2f, 4f, 6f)": (e[2] + e[4] + e[6]) / total}
+            shares["other (not harmonic)"] = max(0.0, 1.0 - sum(shares.values()))
+            bf.harmonic_shares = shares
+            bf.top_harmonics = sorted(range(8), key=lambda k: -e[k])[:3]
+            c_rec = harmonics(tw, rec[m], f, 1)[1]
+            c_sim = harmonics(tw, simf[m], f, 1)[1]
+            if abs(c_sim) > 0:
+                ratio = c_rec / c_sim
+                bf.gain_error = float(abs(ratio) - 1.0)
+                bf.phase_error_deg = float(np.degrees(np.angle(ratio)))
+            psi = 2 * np.pi * f * tw + np.angle(c_sim)
+            cosv = np.abs(np.cos(psi))
+            lim_hi = math.cos(math.radians(_REGION_HALF_WIDTH_DEG))
+            lim_lo = math.sin(math.radians(_REGION_HALF_WIDTH_DEG))
+            masks = {"velocity reversals": cosv >= lim_hi, "mid-stroke": cosv <= lim_lo}
+            masks["flanks"] = ~(masks["velocity reversals"] | masks["mid-stroke"])
+            bf.region_shares = {k: float(np.sum(rw[mk] ** 2) / (np.sum(rw**2) + 1e-300)) for k, mk in masks.items()}
+        elif info.kind == "step":
+            t_step = _step_time(tg, info)
+            masks = {"before the step": t < t_step,
+                     "step transient": (t >= t_step) & (t < t_step + _STEP_TRANSIENT_S),
+                     "settled after the step": t >= t_step + _STEP_TRANSIENT_S}
+            bf.region_shares = {k: float(np.sum(r[mk] ** 2) / (np.sum(r**2) + 1e-300)) for k, mk in masks.items()}
+        elif info.kind == "chirp" and tg.inputs is not None:
+            fi = _instantaneous_frequency(t, tg.inputs)
+            if fi is not None:
+                w = r**2
+                order = np.argsort(fi)
+                cw = np.cumsum(w[order])
+                if cw[-1] > 0:
+                    cw /= cw[-1]
+                    bf.band_hz = (float(fi[order][np.searchsorted(cw, 0.1)]),
+                                  float(fi[order][min(np.searchsorted(cw, 0.9), len(cw) - 1)]))
+        early = t < info.settle_time
+        if early.any() and (~early).any():
+            bf.transient_share = float(np.sum(r[early] ** 2) / (np.sum(r**2) + 1e-300))
+            bf.transient_time = float(np.mean(early))
+        if info.experiment == "digital":
+            theta = np.interp(t - ev.shift, pred.t, pred.theta_true)
+            for name, P in pitches.items():
+                if np.ptp(theta) >= 2 * P:
+                    main, control = _periodicity(theta, r, P)
+                    bf.periodic[name] = (main, control)
+        out.append(bf)
+    return out
+
+
+def _step_time(tg, info):
+    y = tg.inputs
+    if y is None:
+        return info.settle_time
+    k = int(np.argmax(np.abs(np.diff(y))))
+    return float(tg.t[k + 1])
+
+
+# ---------------------------------------------------------------- aggregation
+def _pct(v: float) -> str:
+    return f"{100 * v:.1f} %"
+
+
+def _level(values, v, tol=0.02):
+    for lv in values:
+        if abs(lv - v) <= tol * max(lv, 1e-9):
+            return lv
+    return None
+
+
+def _dominant_region(blocks) -> tuple[str, float, float]:
+    """Energy-weighted region shares of the blocks -> (region, share, time share)."""
+    acc, tot = {}, 0.0
+    for b in blocks:
+        if not b.region_shares:
+            continue
+        for k, s in b.region_shares.items():
+            acc[k] = acc.get(k, 0.0) + s * b.energy
+        tot += b.energy
+    if tot <= 0 or not acc:
+        return "whole record", 1.0, 1.0
+    shares = {k: v / tot for k, v in acc.items()}
+    k = max(shares, key=shares.get)
+    time = 1.0 / 3.0 if blocks[0].kind == "sine" else None
+    if time is None:
+        return k, shares[k], math.nan
+    if shares[k] / time >= _CONCENTRATED:
+        return k, shares[k], time
+    return "whole cycle", 1.0, 1.0
+
+
+def _harmonic_words(blocks) -> str:
+    acc, tot = {}, 0.0
+    for b in blocks:
+        for k, s in b.harmonic_shares.items():
+            acc[k] = acc.get(k, 0.0) + s * b.energy
+        tot += b.energy if b.harmonic_shares else 0.0
+    if tot <= 0:
+        return ""
+    shares = {k: v / tot for k, v in acc.items()}
+    k = max(shares, key=shares.get)
+    return f"mostly {'at the ' if k in ('fundamental', 'DC') else 'in '}{k} ({100 * shares[k]:.0f} %)"
+
+
+def _bode_words(blocks) -> str:
+    g = [(b.frequency_hz, b.gain_error, b.phase_error_deg) for b in blocks if b.gain_error is not None]
+    if not g:
+        return ""
+    g.sort()
+    lo, hi = g[0], g[-1]
+    if len(g) == 1:
+        return f"first-harmonic gain {100 * lo[1]:+.1f} %, phase {lo[2]:+.1f} deg at {lo[0]:g} Hz"
+    return (f"first-harmonic gain {100 * lo[1]:+.1f} % / phase {lo[2]:+.1f} deg at {lo[0]:g} Hz, "
+            f"{100 * hi[1]:+.1f} % / {hi[2]:+.1f} deg at {hi[0]:g} Hz")
+
+
+def _periodic_words(blocks) -> str:
+    best = None
+    for b in blocks:
+        for name, (main, control) in b.periodic.items():
+            if main >= _PERIODIC_SHARE and main >= 2 * control:
+                if best is None or main > best[1]:
+                    best = (name, main, control)
+    if best is None:
+        return ""
+    return (f"periodic in the spool angle with the {best[0]} ({100 * best[1]:.0f} % of the residual, "
+            f"control periods {100 * best[2]:.0f} %)")
+
+
+def located(features: list[BlockFeatures]) -> tuple[list[dict], dict]:
+    """The recordings.md `located` list and one overview sentence per signal."""
+    entries, overview = [], {}
+    for sig in ("theta", "x"):
+        blocks = [b for b in features if b.signal == sig]
+        total = sum(b.energy for b in blocks)
+        if not blocks or total <= 0:
+            continue
+        overview[sig] = _overview(sig, blocks)
+        groups = {}
+        sine_levels = []
+        for b in blocks:
+            if b.kind == "sine":
+                lv = _level(sine_levels, b.amplitude_frac)
+                if lv is None:
+                    sine_levels.append(b.amplitude_frac)
+                    lv = b.amplitude_frac
+                groups.setdefault(("sine", lv), []).append(b)
+            else:
+                groups.setdefault((b.kind, b.label), []).append(b)
+        for (kind, key), members in groups.items():
+            energy = sum(b.energy for b in members)
+            share = energy / total
+            if share < _LOCATED_MIN_SHARE:
+                continue
+            entries.append(_entry(sig, kind, members, share))
+    entries.sort(key=lambda e: -e["share"])
+    return entries[:8], overview
+
+
+def _entry(sig, kind, members, share) -> dict:
+    heavy = [b for b in members if b.energy >= 0.2 * max(m.energy for m in members)]
+    amps = [b.amplitude_frac for b in members]
+    band = (min(b.band_hz[0] for b in heavy), max(b.band_hz[1] for b in heavy))
+    region, rshare, rtime = _dominant_region(heavy)
+    parts = []
+    if kind == "sine":
+        freqs = sorted(b.frequency_hz for b in heavy)
+        where = (f"sine dwells at {100 * amps[0]:.0f} % stroke"
+                 f" ({', '.join(f'{f:g}' for f in freqs)} Hz)")
+    else:
+        where = ", ".join(sorted({b.label for b in members}))
+    worst = max(members, key=lambda b: b.excess_nrmse)
+    parts.append(f"{where} carry {100 * share:.0f} % of the {sig} residual "
+                 f"(up to {_pct(worst.nrmse)} NRMSE, noise {_pct(worst.noise_nrmse)})")
+    if region not in ("whole cycle", "whole record"):
+        if kind == "sine":
+            parts.append(f"{100 * rshare:.0f} % of it at {region} (a third of the cycle)")
+        else:
+            parts.append(f"{100 * rshare:.0f} % of it {region}")
+    hw = _harmonic_words(heavy)
+    if hw:
+        parts.append(hw)
+    bw = _bode_words(heavy)
+    if bw:
+        parts.append(bw)
+    pw = _periodic_words(heavy)
+    if pw:
+        parts.append(pw)
+    tr = [b for b in heavy if b.transient_share is not None and b.transient_time]
+    if tr:
+        conc = np.mean([b.transient_share / b.transient_time for b in tr])
+        if conc >= 2.0:
+            parts.append("concentrated in the start-up transient")
+    return {"signal": sig, "experiment": kind,
+            "band_hz": [round(band[0], 1), round(band[1], 1)],
+            "amplitude_frac": [round(min(amps), 3), round(max(amps), 3)],
+            "cycle_region": region, "share": round(share, 3),
+            "recordings": sorted({b.label for b in members}),
+            "summary": "; ".join(parts)}
+
+
+def _overview(sig, blocks) -> str:
+    sines = [b for b in blocks if b.kind == "sine"]
+    words = []
+    if sines:
+        levels = {}
+        for b in sines:
+            lv = _level(list(levels), b.amplitude_frac)
+            levels.setdefault(lv if lv is not None else b.amplitude_frac, []).append(b)
+        amp_txt = ", ".join(f"{_pct(float(np.median([b.excess_nrmse for b in bs])))} at "
+                            f"{100 * lv:.0f} %" for lv, bs in sorted(levels.items()))
+        words.append(f"excess NRMSE of the dwells by stroke: {amp_txt}")
+        freqs = {}
+        for b in sines:
+            freqs.setdefault(b.frequency_hz, []).append(b)
+        if len(freqs) > 1:
+            f_txt = ", ".join(f"{_pct(float(np.median([b.excess_nrmse for b in bs])))} at {f:g} Hz"
+                              for f, bs in sorted(freqs.items()))
+            words.append(f"by frequency: {f_txt}")
+    others = [b for b in blocks if b.kind != "sine"]
+    for b in others:
+        words.append(f"{b.label}: {_pct(b.excess_nrmse)}")
+    return f"{sig}: " + "; ".join(words)

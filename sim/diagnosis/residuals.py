@@ -1,0 +1,209 @@
+"""Recorded minus simulated, band-limited and aligned (noise.py says why).
+
+Each recording contributes one comparison block per measured signal (theta and
+x on a `digital` recording; x only on a `valve` one, where theta is the
+imposed input). A block's residual is weighted by
+
+    w = 1 / sqrt(sigma_band^2 + (MODEL_FORM_FLOOR * RMS_recorded)^2),
+
+the residual an honest model leaves (noise plus model-form floor), so the
+score of a model, the mean over blocks of mean(w^2 r^2), is a reduced
+chi-square that is about 1 or less when the model agrees with the data and
+grows with every missing piece of physics. Each block counts once, whatever
+its length, so that a small-amplitude dwell weighs as much as a full-stroke one.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .describe import RecordingInfo
+from .noise import MODEL_FORM_FLOOR, BandLimit, Excess, band_limit, pooled
+
+SIGNALS = ("theta", "x")
+
+
+@dataclass
+class Target:
+    """One recording as the comparison sees it: a uniform grid from t = 0."""
+
+    index: int
+    info: RecordingInfo
+    t: np.ndarray
+    recorded: dict
+    signals: tuple
+    rms: dict
+    band: BandLimit
+    inputs: np.ndarray | None = None            # u (digital) or imposed theta (valve) on the grid
+    sigma: dict = field(default_factory=dict)   # per-sample white-noise sigma, per signal
+
+    @property
+    def sample_period(self) -> float:
+        return float(self.t[1] - self.t[0])
+
+    def noise_ms(self, sig: str) -> float:
+        return (self.sigma.get(sig, 0.0) * self.band.noise_gain) ** 2
+
+    def weight(self, sig: str) -> float:
+        return 1.0 / math.sqrt(self.noise_ms(sig) + (MODEL_FORM_FLOOR * self.rms[sig]) ** 2 + 1e-300)
+
+
+def make_targets(recordings, infos, controller_period_s: float) -> list[Target]:
+    out = []
+    for i, (rec, info) in enumerate(zip(recordings, infos)):
+        t_rel = rec.t - rec.t[0]
+        dt = float(np.median(np.diff(t_rel)))
+        n = int(math.floor(t_rel[-1] / dt + 1e-6)) + 1
+        grid = np.arange(n) * dt
+        uniform = len(grid) == len(t_rel) and np.allclose(grid, t_rel, atol=1e-3 * dt)
+        signals = ("x",) if rec.experiment == "valve" else SIGNALS
+        recorded = {}
+        for sig in signals:
+            y = getattr(rec, sig)
+            recorded[sig] = y.copy() if uniform else np.interp(grid, t_rel, y)
+        rms = {sig: float(np.sqrt(np.mean(recorded[sig] ** 2))) for sig in signals}
+        source = rec.theta if rec.experiment == "valve" else rec.u
+        inputs = source.copy() if uniform else np.interp(grid, t_rel, source)
+        out.append(Target(i, info, grid, recorded, signals, rms, band_limit(1.0 / dt, controller_period_s),
+                          inputs))
+    return out
+
+
+@dataclass
+class Block:
+    index: int
+    signal: str
+    residual: np.ndarray     # band-limited, on the target grid
+    excess: Excess
+    weight: float
+
+    @property
+    def cost(self) -> float:
+        return self.excess.mean_square * self.weight**2
+
+
+@dataclass
+class Evaluation:
+    """One model against a subset of recordings."""
+
+    shift: float
+    blocks: dict
+    failed: bool = False
+
+    @property
+    def score(self) -> float:
+        if self.failed or not self.blocks:
+            return math.inf
+        return float(np.mean([b.cost for b in self.blocks.values()]))
+
+    def vector(self, targets: list[Target]) -> np.ndarray:
+        """Weighted, decimated residual for least squares: its sum of squares is
+        about n_blocks * score."""
+        parts = []
+        for (i, sig), b in self.blocks.items():
+            k = targets[i].band.decimation
+            r = b.residual[::k]
+            parts.append(r * (b.weight / math.sqrt(len(r))))
+        return np.concatenate(parts)
+
+    def block_slices(self, targets: list[Target]) -> list[tuple[tuple, slice]]:
+        out, start = [], 0
+        for key, b in self.blocks.items():
+            n = len(b.residual[:: targets[key[0]].band.decimation])
+            out.append((key, slice(start, start + n)))
+            start += n
+        return out
+
+    def pooled(self, sig: str) -> Excess | None:
+        parts = [b.excess for (i, s), b in self.blocks.items() if s == sig]
+        return pooled(parts) if parts else None
+
+    def nrmse(self) -> dict:
+        """recordings.md NRMSE per signal over these recordings (band-limited, aligned)."""
+        out = {}
+        for sig in SIGNALS:
+            p = self.pooled(sig)
+            if p is not None:
+                out[sig] = p.nrmse
+        return out
+
+    def excess_nrmse(self) -> dict:
+        out = {}
+        for sig in SIGNALS:
+            p = self.pooled(sig)
+            if p is not None:
+                out[sig] = p.excess_nrmse
+        return out
+
+    def combined_nrmse(self) -> float:
+        """RMS over the signals of the per-signal NRMSE (one number per model)."""
+        v = list(self.nrmse().values())
+        return float(math.sqrt(np.mean(np.square(v)))) if v else math.nan
+
+
+def _raw(target: Target, pred, sig: str, shift: float) -> np.ndarray:
+    y = getattr(pred, sig)
+    return target.recorded[sig] - np.interp(target.t - shift, pred.t, y)
+
+
+def _filtered(targets, preds, indices, shifts) -> dict:
+    """Band-limited residuals {(i, sig): array (len(shifts), n)}, one FFT batch per recording."""
+    out = {}
+    for i, pred in zip(indices, preds):
+        tg = targets[i]
+        rows = [_raw(tg, pred, sig, s) for sig in tg.signals for s in shifts]
+        f = tg.band.apply(np.vstack(rows))
+        for k, sig in enumerate(tg.signals):
+            out[i, sig] = f[k * len(shifts):(k + 1) * len(shifts)]
+    return out
+
+
+def _blocks(targets, filtered, row: int) -> dict:
+    blocks = {}
+    for (i, sig), f in filtered.items():
+        tg = targets[i]
+        r = f[row]
+        n_ind = len(r) * tg.band.bandwidth_share
+        ex = Excess(float(np.mean(r**2)), tg.noise_ms(sig), tg.rms[sig] ** 2, n_ind)
+        blocks[i, sig] = Block(i, sig, r, ex, tg.weight(sig))
+    return blocks
+
+
+def _total(blocks) -> float:
+    return float(sum(b.cost for b in blocks.values()))
+
+
+def evaluate(targets: list[Target], preds: list, indices: list[int], shift: float | None = None) -> Evaluation:
+    """Compare predictions with the recordings `indices`.
+
+    shift=None fits the common time shift s (|s| <= one sample period) that
+    minimises the score: the predictions are read at t - s."""
+    if any(p is None for p in preds):
+        return Evaluation(0.0, {}, failed=True)
+    if shift is not None:
+        return Evaluation(shift, _blocks(targets, _filtered(targets, preds, indices, [shift]), 0))
+    bound = min(targets[i].sample_period for i in indices)
+    probes = (-bound, 0.0, bound)
+    filt = _filtered(targets, preds, indices, probes)
+    costs = [_total(_blocks(targets, filt, k)) for k in range(3)]
+    c_m, c_0, c_p = costs
+    curv = c_p + c_m - 2 * c_0
+    k_best = int(np.argmin(costs))
+    if curv > 0:
+        s = float(np.clip(0.5 * bound * (c_m - c_p) / curv, -bound, bound))
+        blocks = _blocks(targets, _filtered(targets, preds, indices, [s]), 0)
+        if _total(blocks) <= costs[k_best]:
+            return Evaluation(s, blocks)
+    return Evaluation(probes[k_best], _blocks(targets, filt, k_best))
+
+
+def estimate_noise(targets: list[Target], preds: list, indices: list[int]) -> None:
+    """Per-sample noise sigma of every block, from the raw residual to `preds`."""
+    from .noise import white_noise_sigma
+
+    for i, pred in zip(indices, preds):
+        tg = targets[i]
+        for sig in tg.signals:
+            tg.sigma[sig] = white_noise_sigma(_raw(tg, pred, sig, 0.0))
