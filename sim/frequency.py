@@ -61,6 +61,7 @@ DEFAULT_F_MIN_HZ = 5.0
 #: 1/(2T) itself the sampled sine sin(pi k) is identically zero
 DEFAULT_F_MAX_NYQUIST_FRACTION = 0.95
 MIN_SETTLE_S = 0.010          # transient discarded: at least this and one period
+SETTLE_TIME_CONSTANTS = 8.0   # ... and this many decay times of the slowest linear mode
 MIN_WINDOW_S = 0.020          # fit window: at least this (several periods at high f)
 MIN_WINDOW_SAMPLES = 40       # so the frequency moves by at most 1/80 of itself
 SETTLE_PERIODS_PER_LAMBDA = 1.5   # transient periods per unit lambda when the rate limit binds
@@ -110,10 +111,11 @@ def _ladder(n: int) -> int:
     return int(round(16 * 2 ** (k / 4)))
 
 
-def plan_dwell(frequency_hz: float, T: float, rate_lambda: float = 0.0) -> Dwell:
+def plan_dwell(frequency_hz: float, T: float, rate_lambda: float = 0.0,
+               min_settle_s: float = MIN_SETTLE_S) -> Dwell:
     """The dwell for a requested frequency: a window of N whole periods that is
     also M whole samples (N/(M T) = f, at least `MIN_WINDOW_S` and 1 period),
-    after a transient of at least `MIN_SETTLE_S` and one period.
+    after a transient of at least `min_settle_s` (see `settle_time`) and one period.
 
     When the rate limiter binds (`rate_lambda` = 2 pi f A T / theta_v > 1) the
     limiter's output keeps a memory of its start: in the triangle regime the
@@ -129,7 +131,7 @@ def plan_dwell(frequency_hz: float, T: float, rate_lambda: float = 0.0) -> Dwell
     samples = max(samples, 2 * periods + 1)        # stay below the Nyquist frequency
     f = periods / (samples * T)
     settle_periods = max(1, math.ceil(SETTLE_PERIODS_PER_LAMBDA * rate_lambda)) if rate_lambda > 1 else 1
-    settle = max(MIN_SETTLE_S, settle_periods / f)
+    settle = max(min_settle_s, settle_periods / f)
     need = samples + math.ceil(settle / T - 1e-9)
     return Dwell(f0, f, periods, samples, _ladder(need), T)
 
@@ -309,6 +311,24 @@ def _point_response(result, dwell: Dwell, amplitude: float, experiment: str, mod
     return response, parts, thd
 
 
+def settle_time(params: ValveParameters, experiment: str = "digital") -> float:
+    """Transient to discard [s]: `SETTLE_TIME_CONSTANTS` decay times of the slowest
+    linear mode of Eq. 14 (stepper 1/(xi_m w_m), valve tau_v), at least `MIN_SETTLE_S`.
+    (With Table 4's J_g = 1.5e-5 the stepper rings for 1/(xi_m w_m) = 3.7 ms.)"""
+    from .laws import valve_time_constant
+
+    decay = valve_time_constant(params)
+    if experiment == "digital":
+        damping = params.B_r + params.B_s
+        if damping > 0:
+            decay = max(decay, 2.0 * params.J_g / damping)    # 1/(xi_m w_m) = 2 J_g / B
+        else:
+            decay = math.inf
+    if not math.isfinite(decay):
+        raise Valve2dError("the stepper has no damping (B_r + B_s = 0): a sine dwell never settles")
+    return max(MIN_SETTLE_S, SETTLE_TIME_CONSTANTS * decay)
+
+
 def plan_runs(params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (),
               amplitudes=DEFAULT_AMPLITUDES, freqs_hz=None, experiment: str = "digital",
               mode: str = "pwm", dt: float | None = None):
@@ -316,13 +336,14 @@ def plan_runs(params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (),
     freqs_hz = default_frequencies(params) if freqs_hz is None else freqs_hz
     amps, freqs, h = _validated(params, amplitudes, freqs_hz, experiment, dt)
     stroke = params.full_stroke
+    settle = settle_time(params, experiment)
     runs, meta = [], []
     for a in amps:
         for f0 in freqs:
             lam = 0.0
             if experiment == "digital":
                 lam = 2.0 * math.pi * f0 * a * stroke * params.T / params.theta_v
-            d = plan_dwell(f0, params.T, lam)
+            d = plan_dwell(f0, params.T, lam, settle)
             runs.append(Run(Sine(a * stroke, d.frequency_hz), d.duration_s, params, tuple(effects),
                             experiment, mode, h, label=f"bode {a:g} of full stroke at {d.frequency_hz:.6g} Hz"))
             meta.append((a, d))

@@ -29,7 +29,7 @@ from valve2d.sim import frequency as fr
 from valve2d.sim.cli import main
 from valve2d.sim.commands import Sine
 from valve2d.sim.errors import Valve2dError
-from valve2d.sim.parameters import PAPER
+from valve2d.sim.parameters import PAPER, PAPER_AS_PRINTED
 from valve2d.sim.simulate import Run, simulate_batch
 
 SMALL_FRAC = 0.02
@@ -190,9 +190,9 @@ def test_analytic_describing_function_reference_values():
 # ---------------------------------------------------------------------------
 # small signal against python-control
 # ---------------------------------------------------------------------------
+@pytest.mark.parametrize("p", [PAPER, PAPER_AS_PRINTED], ids=["paper", "paper-as-printed"])
 @pytest.mark.parametrize("mode", ["smooth", "pwm"])
-def test_small_signal_matches_linearised_model(mode):
-    p = PAPER
+def test_small_signal_matches_linearised_model(mode, p):
     result = fr.sweep(p, amplitudes=(SMALL_FRAC,), freqs_hz=SMALL_FREQS_HZ, mode=mode, progress=False)
     amplitude = SMALL_FRAC * p.full_stroke
     assert result.slips.sum() == 0
@@ -209,6 +209,9 @@ def test_small_signal_matches_linearised_model(mode):
             assert phase_error_deg(sim, continuous[i]) == pytest.approx(hold_deg, abs=3.0)
     # ... which at 500 Hz is 45 deg: the continuous chain alone is far off
     assert phase_error_deg(result.response[-1], continuous[-1]) < -40
+    # the static gain is the servo-screw lead (less ~0.1 % for the centring spring k_a)
+    if mode == "smooth":
+        assert result.gain_db[0] == pytest.approx(0.0, abs=0.02)
 
 
 def test_pwm_static_gain_is_the_duty_averaged_torque_interpolation():
