@@ -147,6 +147,19 @@ def score_case(truth: dict, diag: dict | None) -> dict:
             "param_errors": errors, "covered": covered}
 
 
+def diagnosis_version() -> str:
+    """Last commit touching sim/diagnosis/, flagged when the tree has uncommitted changes
+    there (the code may change under a long run: each case records what it ran)."""
+    try:
+        commit = subprocess.run(["git", "-C", str(REPO), "log", "-1", "--format=%h", "--", "sim/diagnosis"],
+                                capture_output=True, text=True, timeout=30).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--", "sim/diagnosis"],
+                               capture_output=True, text=True, timeout=30).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return (commit or "uncommitted") + (" + uncommitted changes" if dirty else "")
+
+
 def run_diagnosis(valve2d: Path, case_dir: Path, timeout: float, reuse: bool) -> dict:
     """Run `valve2d diagnose` on one case; returns the diagnosis (or None) and run facts."""
     out = case_dir / "diagnosis"
@@ -163,6 +176,7 @@ def run_diagnosis(valve2d: Path, case_dir: Path, timeout: float, reuse: bool) ->
     cmd = [str(valve2d), "diagnose", str(case_dir / "recordings"), "--json", str(json_path),
            "--report", str(report)]
     facts["command"] = " ".join(cmd)
+    facts["diagnosis_version"] = diagnosis_version()
     env = dict(os.environ)
     env.setdefault("MUJOCO_GL", "egl")
     t0 = time.monotonic()
@@ -200,10 +214,15 @@ def _fmt_truth(truth: dict) -> str:
     return "; ".join(parts) or "none (control)"
 
 
+def _pct(v: float) -> str:
+    """A relative error as a percentage with two significant digits."""
+    return f"{v * 100:.0f}%" if v >= 1.0 else f"{v * 100:.2g}%"
+
+
 def _fmt_err(errors: dict) -> str:
     if not errors:
         return "-"
-    return ", ".join(f"{k.split('.')[-1]} {v:.0%}" if v is not None else f"{k.split('.')[-1]} n/a"
+    return ", ".join(f"{k.split('.')[-1]} {_pct(v)}" if v is not None else f"{k.split('.')[-1]} n/a"
                      for k, v in errors.items())
 
 
@@ -233,7 +252,7 @@ def markdown(rows: list[dict], n_planned: int, header_note: str = "") -> str:
         lines.append(
             f"| {cat} | {len(sel)} | {sum(r['score']['correct'] for r in sel)} | "
             f"{n_found}/{n_true} | {sum(len(r['score']['wrong']) for r in sel)} | "
-            f"{(f'{statistics.median(errs):.0%}' if errs else '-')} | "
+            f"{(_pct(statistics.median(errs)) if errs else '-')} | "
             f"{(f'{sum(cov)}/{len(cov)}' if cov else '-')} | "
             f"{(f'{statistics.mean(times):.0f}' if times else '-')} |")
     # confusion matrix
@@ -250,6 +269,9 @@ def markdown(rows: list[dict], n_planned: int, header_note: str = "") -> str:
               "| case | seed | truth | NRMSE theta / x (noise-free) | verdict | claimed | correct | "
               "wrong claims | param error | time [s] |",
               "|---|---|---|---|---|---|---|---|---|---|"]
+    versions = sorted({str(r["run"].get("diagnosis_version", "unknown")) for r in done})
+    if versions:
+        lines[3:3] = [f"Diagnosis code (last commit of sim/diagnosis/ at each run): {'; '.join(versions)}.", ""]
     for r in done:
         t, s, run = r["truth"], r["score"], r["run"]
         c = t["concealment_nrmse"]
@@ -317,8 +339,9 @@ def main(argv=None) -> int:
         (f", --cases {args.cases}" if args.cases else "")
     for case_dir in cases:
         truth = json.loads((case_dir / "truth.json").read_text())
-        print(f"{case_dir.name} (seed {truth['case_seed']}, {truth['category']}): diagnosing ...",
-              flush=True)
+        reusing = args.reuse and (case_dir / "diagnosis" / "diagnosis.json").exists()
+        print(f"{case_dir.name} (seed {truth['case_seed']}, {truth['category']}): "
+              f"{'reusing the saved diagnosis' if reusing else 'diagnosing ...'}", flush=True)
         diag, facts = run_diagnosis(args.valve2d, case_dir, args.timeout, args.reuse)
         score = score_case(truth, diag)
         rows.append({"truth": truth, "run": facts, "score": score})
