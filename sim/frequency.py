@@ -28,6 +28,14 @@ harmonics are integrated exactly from the controller's schedule (a sampled
 staircase fitted on the integration grid would carry a spurious phase lead of
 w dt/2). The continuous signals theta and x are fitted on the grid.
 
+What the continuous Eq. 14 leaves out and the sweep shows (tests/test_frequency.py):
+the controller's hold (phase -w T/2, 45 deg at 500 Hz; gain sinc(w T/2)); in
+`pwm` mode at amplitudes within a step, the duty-cycle average of the torque
+between two steps Z dtheta = 45 deg electrical apart, which grows as
+d sin(Z dtheta) rather than d Z dtheta: the small-signal static gain is then
+below 0 dB (-0.6 dB at 2 % stroke); and the elastic coupling k_t, which lifts
+the gain by ~0.3 dB near 400-500 Hz.
+
 Distortion is the THD of x: sqrt(sum_{k=2..5} |X_k|^2) / |X_1|. Slips are the
 teeth the stepper lost during the whole run (transient included).
 
