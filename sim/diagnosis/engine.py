@@ -34,7 +34,7 @@ from .discriminate import discriminate
 from .fit import Context, evaluate_values
 from .hypotheses import vocabulary
 from .localize import block_features, located
-from .noise import RECORDING_TOLERANCE, SET_TOLERANCE, MODEL_FORM_FLOOR, Z_SIGNIFICANT
+from .noise import MAX_SHIFT_SAMPLES, MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE, Z_SIGNIFICANT
 from .replay import SCREEN_TIMESTEP_S, Replayer, Spec, split_effects
 from .residuals import SIGNALS, estimate_noise, evaluate, make_targets
 from .select import EQUIVALENT_SHARE, MAX_EFFECTS, MIN_SHARE, PENALTY_PER_PARAMETER, run_stage, split
@@ -236,7 +236,7 @@ def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, pr
             mins = [inf.frequency_hz for inf in infos if inf.kind == "sine" and inf.frequency_hz]
             sug = {}
             for sig in SIGNALS:
-                s = signatures(targets, final_eval, final_preds, all_idx, sig, min(mins) if mins else None)
+                s = signatures(targets, ev_nom, preds, all_idx, sig, min(mins) if mins else None)
                 if s and s[0]["share"] >= SIGNATURE_MIN_SHARE:
                     sug[sig] = s[0]
             result["suggestion"] = {
@@ -254,7 +254,8 @@ def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, pr
     result["thresholds"] = {
         "band_hz": [0.0, _r(targets[0].band.cutoff_hz)], "model_form_floor": MODEL_FORM_FLOOR,
         "set_tolerance": SET_TOLERANCE, "recording_tolerance": RECORDING_TOLERANCE,
-        "z_significant": Z_SIGNIFICANT, "max_time_shift_s": _r(targets[0].sample_period),
+        "z_significant": Z_SIGNIFICANT,
+        "max_time_shift_s": _r(MAX_SHIFT_SAMPLES * targets[0].sample_period),
         "penalty_per_parameter": PENALTY_PER_PARAMETER, "min_share": list(MIN_SHARE),
         "explained_share": EXPLAINED_SHARE}
     result["time_shift_s"] = {"nominal": _r(ev_nom.shift), "final": _r(final_eval.shift)}

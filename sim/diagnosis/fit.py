@@ -26,8 +26,9 @@ interval) and tau_b its integrated autocorrelation time (band-limited and
 systematic residuals are not independent sample to sample). A rolled-out
 model is also not exactly smooth in its parameters (stick-slip, PWM edges
 against integration steps): a 7-point profile of the cost along each
-parameter measures that roughness and widens the interval by it
-(_profile_jitter); both parts are reported. A parameter whose
+parameter measures that roughness, moves the estimate to the smooth
+optimum and widens the interval by it (_profile_jitter); both parts are
+reported. A parameter whose
 interval spans more than a factor e (log knobs) or that sits on its bound is
 flagged as not identifiable; so is one correlated |rho| > 0.98 with another.
 """
@@ -193,7 +194,15 @@ def _intervals(ctx, result: FitResult, sol, knobs, lo, hi, indices, dt, jac) -> 
     cov = bread @ meat @ bread
     sens = np.sqrt(np.maximum(np.diag(JtJ), 0.0))
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    jitter = _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, float(r @ r))
+    jitter, offset = _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, float(r @ r))
+    if np.any(offset != 0):
+        z_s = np.clip(z + offset, lo, hi)
+        values = tuple(k.from_z(float(v)) for k, v in zip(knobs, z_s))
+        ev_s = evaluate_values(ctx, result.spec_base, list(result.hypotheses), [list(values)], indices, dt)[0]
+        if not ev_s.failed:
+            result.values, result.evaluation = values, ev_s
+            result.spec = build_spec(result.spec_base, result.hypotheses, values)
+            z = z_s
     intervals, ident, stat = [], [], []
     for j, k in enumerate(knobs):
         half_stat = 1.96 * sd[j] if sens[j] > 1e-12 else math.inf
@@ -228,45 +237,58 @@ def _intervals(ctx, result: FitResult, sol, knobs, lo, hi, indices, dt, jac) -> 
     result.identifiable = tuple(ident)
 
 
-def _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, ssr0) -> np.ndarray:
-    """Numerical roughness of the cost along each knob, as an extra half-width in z.
+def _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, ssr0) -> tuple[np.ndarray, np.ndarray]:
+    """Numerical roughness of the cost along each knob: (extra half-width, vertex offset) in z.
 
     A rolled-out model is not an exactly smooth function of its parameters
-    (stick-slip at reversals, PWM edges crossing integration steps): the cost
-    is sampled at z* + k d, k = -3..3, d = max(sd, 0.2 % of the value), a
-    parabola is fitted, and the half-width within which the scatter about it
-    (RMS sigma_J) and the parabola's own minimum z_0 can move the optimum,
-    sqrt(2 sigma_J / a + (z_0 - z*)^2), is added in quadrature to the
-    statistical 95 % half-width."""
+    (stick-slip at reversals, PWM edges crossing integration steps), so least
+    squares can stop in a numerical dimple next to the smooth optimum. The cost
+    is sampled at z + k d, k = -3..3, d = max(sd, 1 % of the value), and a
+    parabola a (z - z_0)^2 + c fitted. If it is not convex the span is tripled;
+    if its vertex lies at the edge of the span the samples move there (at most
+    three rounds). The fit then moves to the vertex z_0, and the half-width
+    sqrt(2 sigma_J / a) within which the scatter about the parabola (RMS
+    sigma_J) can move an optimum is added in quadrature to the statistical
+    95 % half-width."""
     out = np.zeros(len(knobs))
-    base = [result.hypotheses, list(result.values)]
+    offsets = np.zeros(len(knobs))
+    hyps = list(result.hypotheses)
     for j, k in enumerate(knobs):
         if not np.isfinite(sd[j]):
             continue
-        d = max(sd[j], 0.002 if k.log else 0.002 * max(abs(z[j]), 1e-3))
-        ks = [kk for kk in (-3, -2, -1, 1, 2, 3) if lo[j] <= z[j] + kk * d <= hi[j]]
-        if len(ks) < 3:
-            continue
-        values = []
-        for kk in ks:
-            v = list(base[1])
-            v[j] = k.from_z(z[j] + kk * d)
-            values.append(v)
-        evs = evaluate_values(ctx, result.spec_base, list(base[0]), values, indices, dt)
-        xs = np.array([0.0] + [kk * d for kk in ks])
-        ys = np.array([ssr0] + [float(np.sum(ev.vector(ctx.targets) ** 2)) if not ev.failed else np.nan
-                                for ev in evs])
-        ok = np.isfinite(ys)
-        if ok.sum() < 4:
-            continue
-        a, b, c = np.polyfit(xs[ok], ys[ok], 2)
-        scatter = float(np.sqrt(np.mean((ys[ok] - np.polyval([a, b, c], xs[ok])) ** 2)))
-        if a <= 0:
+        d = max(sd[j], 0.01 if k.log else 0.01 * max(abs(z[j]), 1e-2))
+        centre, found = 0.0, False
+        for _ in range(3):
+            ks = [kk for kk in range(-3, 4) if lo[j] <= z[j] + centre + kk * d <= hi[j]]
+            if len(ks) < 4:
+                break
+            values = []
+            for kk in ks:
+                v = list(result.values)
+                v[j] = k.from_z(z[j] + centre + kk * d)
+                values.append(v)
+            evs = evaluate_values(ctx, result.spec_base, hyps, values, indices, dt)
+            xs = np.array([centre + kk * d for kk in ks])
+            ys = np.array([float(np.sum(ev.vector(ctx.targets) ** 2)) if not ev.failed else np.nan for ev in evs])
+            ok = np.isfinite(ys)
+            if ok.sum() < 4:
+                break
+            a, b, c = np.polyfit(xs[ok], ys[ok], 2)
+            if a <= 0:
+                d *= 3.0
+                continue
+            vertex = -b / (2 * a)
+            scatter = float(np.sqrt(np.mean((ys[ok] - np.polyval([a, b, c], xs[ok])) ** 2)))
+            lo_x, hi_x = xs[ok].min(), xs[ok].max()
+            if vertex <= lo_x + 0.5 * d or vertex >= hi_x - 0.5 * d:
+                centre = float(np.clip(vertex, lo_x, hi_x))
+                offsets[j], out[j], found = centre, math.sqrt(2.0 * scatter / a), True
+                continue
+            offsets[j], out[j], found = float(vertex), math.sqrt(2.0 * scatter / a), True
+            break
+        if not found:
             out[j] = 3 * d
-            continue
-        z0 = -b / (2 * a)
-        out[j] = math.sqrt(2.0 * scatter / a + z0**2)
-    return out
+    return out, offsets
 
 
 def _fmt(v: float) -> str:

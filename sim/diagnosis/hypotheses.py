@@ -108,8 +108,10 @@ def _geom(a: float, b: float, n: int) -> tuple:
     return tuple(float(v) for v in np.geomspace(a, b, n))
 
 
-def _factors(nominal: float, n: int, lo: float, hi: float) -> tuple:
-    f = (0.5, 0.7, 0.85, 1.2, 1.5, 2.0) if n >= 6 else (0.6, 0.8, 1.25, 1.7)
+def _factors(nominal: float, lo: float, hi: float) -> tuple:
+    """Grid around a nominal value; values close to it come from the Gauss-Newton
+    probe of the screen (select.py), so the grid covers the wide range."""
+    f = (0.5, 0.7, 1.4, 2.0)
     return tuple(float(min(max(nominal * k, lo * 1.001), hi * 0.999)) for k in f)
 
 
@@ -144,7 +146,7 @@ def vocabulary(p: ValveParameters, quick: bool = False) -> list[Hypothesis]:
                    Knob("G_l", 1e-4 * G_ref, 10 * G_ref, True, "m^3/(s Pa)", _geom(1e-3 * G_ref, 0.3 * G_ref, n)),
                    "laminar leak chamber to tank"),
         Hypothesis("supply_pressure", "effect", "supply_pressure",
-                   Knob("p_s", 0.1 * p.p_s, 10 * p.p_s, True, "Pa", _factors(p.p_s, n, 0.1 * p.p_s, 10 * p.p_s),
+                   Knob("p_s", 0.1 * p.p_s, 10 * p.p_s, True, "Pa", _factors(p.p_s, 0.1 * p.p_s, 10 * p.p_s),
                         nominal=p.p_s),
                    "the rig's supply pressure differs from nominal"),
         Hypothesis("oil_compressibility", "effect", "oil_compressibility",
@@ -155,7 +157,7 @@ def vocabulary(p: ValveParameters, quick: bool = False) -> list[Hypothesis]:
                    Knob("F_c", 1e-5 * F_ref, 0.9 * F_ref, True, "N", _geom(1e-3 * F_ref, 0.3 * F_ref, n)),
                    "Coulomb force on the spool slide"),
     ]
-    gain_grid = (0.9, 0.95, 0.98, 1.02, 1.05, 1.1) if n >= 6 else (0.93, 0.97, 1.03, 1.07)
+    gain_grid = (0.9, 0.95, 1.05, 1.1)
     for sig in ("theta", "x"):
         out.append(Hypothesis(f"sensor_delay[{sig}]", "effect", "sensor_delay",
                               Knob(f"tau_{sig}", 0.0, 40 * T, False, "s", _geom(T / 20, 2 * T, n), scale=T),
@@ -178,6 +180,6 @@ def vocabulary(p: ValveParameters, quick: bool = False) -> list[Hypothesis]:
         lo, hi = bounds[name]
         nominal = getattr(p, name) if name != "B_r" else B_r_ref
         out.append(Hypothesis(f"recalibration:{name}", "recalibration", name,
-                              Knob(name, lo, hi, True, units[name], _factors(nominal, n, lo, hi), nominal=nominal),
+                              Knob(name, lo, hi, True, units[name], _factors(nominal, lo, hi), nominal=nominal),
                               f"the nominal {what[name]} is wrong", rugged=False))
     return out

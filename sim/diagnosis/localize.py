@@ -243,8 +243,25 @@ def _bode_words(blocks) -> str:
     lo, hi = g[0], g[-1]
     if len(g) == 1:
         return f"first-harmonic gain {100 * lo[1]:+.1f} %, phase {lo[2]:+.1f} deg at {lo[0]:g} Hz"
-    return (f"first-harmonic gain {100 * lo[1]:+.1f} % / phase {lo[2]:+.1f} deg at {lo[0]:g} Hz, "
-            f"{100 * hi[1]:+.1f} % / {hi[2]:+.1f} deg at {hi[0]:g} Hz")
+    words = (f"first-harmonic gain {100 * lo[1]:+.1f} % / phase {lo[2]:+.1f} deg at {lo[0]:g} Hz, "
+             f"{100 * hi[1]:+.1f} % / {hi[2]:+.1f} deg at {hi[0]:g} Hz")
+    return words + _phase_shape(g)
+
+
+def _phase_shape(g) -> str:
+    """Is the phase error a time delay (proportional to f) or constant over f?"""
+    f = np.array([p[0] for p in g])
+    ph = np.array([p[2] for p in g])
+    if len(set(f)) < 2 or np.max(np.abs(ph)) < 1.0:
+        return ""
+    delay = float(np.sum(f * ph) / np.sum(f * f))               # ph ~ delay * f
+    r_delay = float(np.sum((ph - delay * f) ** 2))
+    r_const = float(np.sum((ph - np.mean(ph)) ** 2))
+    if r_delay < 0.25 * r_const:
+        return f" (phase error proportional to frequency: a delay of {-1e6 * delay / 360:.0f} us)"
+    if r_const < 0.25 * r_delay:
+        return " (phase error about constant over frequency: not a time delay)"
+    return ""
 
 
 def _periodic_words(blocks) -> str:

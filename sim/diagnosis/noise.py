@@ -23,9 +23,12 @@ Two things make a recording differ from an honest simulation of the same valve:
      band-limited comparison needs. A zero-phase 4th-order Butterworth
      (its magnitude squared applied in the frequency domain, so no delay is
      introduced) attenuates 2 kHz by a factor 257.
-   - A common time shift of at most one sample period is a nuisance parameter,
-     fitted and reported but never called an effect (a half-sample shift of a
-     300 Hz dwell alone is a 4.7 % NRMSE).
+   - A common time shift of at most half a sample period is a nuisance
+     parameter, fitted and reported but never called an effect: whether a
+     sample stands for the start, the middle or the end of its interval moves
+     it by up to half a sample against the centred reading, and such a
+     half-sample shift of a 300 Hz dwell alone is a 4.7 % NRMSE. A longer
+     delay is physics (coil_lag, sensor_delay) and is left to the hypotheses.
    - What is left must exceed a model-form tolerance before it is called a
      mismatch: MODEL_FORM_FLOOR = 0.5 % of signal RMS is the accuracy to which
      the simulator itself is certified (dt = 25 us: 0.5 % NRMSE at 300 Hz);
@@ -50,6 +53,7 @@ import numpy as np
 from scipy.fft import next_fast_len
 
 MODEL_FORM_FLOOR = 0.005
+MAX_SHIFT_SAMPLES = 0.5
 SET_TOLERANCE = 0.0075
 RECORDING_TOLERANCE = 0.02
 Z_SIGNIFICANT = 4.0

@@ -312,7 +312,7 @@ def _summary_lines(outcome):
          f"Noise estimated from the data (MAD of the 4th difference of the raw residual): "
          + ", ".join(f"{k} {_fmt(v, 'rad' if k == 'theta' else 'm')} per sample" for k, v in nz.items())
          + f"; common time shift of the nominal model {1e6 * (res['time_shift_s']['nominal'] or 0):.1f} us "
-           f"(a nuisance, bounded by one sample).", ""]
+           f"(a nuisance, bounded by half a sample).", ""]
     return L
 
 

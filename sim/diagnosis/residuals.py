@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .describe import RecordingInfo
-from .noise import MODEL_FORM_FLOOR, BandLimit, Excess, band_limit, pooled
+from .noise import MAX_SHIFT_SAMPLES, MODEL_FORM_FLOOR, BandLimit, Excess, band_limit, pooled
 
 SIGNALS = ("theta", "x")
 
@@ -171,32 +171,53 @@ def _blocks(targets, filtered, row: int) -> dict:
     return blocks
 
 
-def _total(blocks) -> float:
-    return float(sum(b.cost for b in blocks.values()))
+def _parabola_min(xs, ys, lo, hi) -> tuple[float, float]:
+    """(argmin, min) of the parabola through three points, clipped to [lo, hi]."""
+    (x0, x1, x2), (c_m, c_0, c_p) = xs, ys
+    curv = c_p + c_m - 2 * c_0
+    if curv <= 0:
+        k = int(np.argmin(ys))
+        return xs[k], ys[k]
+    h = x2 - x1
+    s = float(np.clip(x1 + 0.5 * h * (c_m - c_p) / curv, lo, hi))
+    a = curv / (2 * h * h)
+    b = (c_p - c_m) / (2 * h)
+    return s, c_0 + b * (s - x1) + a * (s - x1) ** 2
+
+
+def _shift(blocks_by_probe, probes, bound) -> float:
+    """The common time shift from the signals that agree with the model.
+
+    Per signal, the mean block cost (reduced chi-square, quadratic in s) is
+    minimised over s (parabola through the probes). The signals' optima are
+    averaged with weights 1/c_min^2: a signal the model matches (c ~ 1) sets
+    the convention shift, one with a large physical misfit (a lagging sensor,
+    a dead band) cannot drag it."""
+    signals = sorted({sig for (_, sig) in blocks_by_probe[0]})
+    num = den = 0.0
+    for sig in signals:
+        c = [float(np.mean([b.cost for (i, s), b in blocks.items() if s == sig])) for blocks in blocks_by_probe]
+        s_opt, c_min = _parabola_min(probes, c, -bound, bound)
+        w = 1.0 / max(c_min, 1e-3) ** 2
+        num += w * s_opt
+        den += w
+    return num / den if den > 0 else 0.0
 
 
 def evaluate(targets: list[Target], preds: list, indices: list[int], shift: float | None = None) -> Evaluation:
     """Compare predictions with the recordings `indices`.
 
-    shift=None fits the common time shift s (|s| <= one sample period) that
-    minimises the score: the predictions are read at t - s."""
+    shift=None fits the common time shift s (|s| <= half a sample period,
+    _shift): the predictions are read at t - s."""
     if any(p is None for p in preds):
         return Evaluation(0.0, {}, failed=True)
     if shift is not None:
         return Evaluation(shift, _blocks(targets, _filtered(targets, preds, indices, [shift]), 0))
-    bound = min(targets[i].sample_period for i in indices)
+    bound = MAX_SHIFT_SAMPLES * min(targets[i].sample_period for i in indices)
     probes = (-bound, 0.0, bound)
     filt = _filtered(targets, preds, indices, probes)
-    costs = [_total(_blocks(targets, filt, k)) for k in range(3)]
-    c_m, c_0, c_p = costs
-    curv = c_p + c_m - 2 * c_0
-    k_best = int(np.argmin(costs))
-    if curv > 0:
-        s = float(np.clip(0.5 * bound * (c_m - c_p) / curv, -bound, bound))
-        blocks = _blocks(targets, _filtered(targets, preds, indices, [s]), 0)
-        if _total(blocks) <= costs[k_best]:
-            return Evaluation(s, blocks)
-    return Evaluation(probes[k_best], _blocks(targets, filt, k_best))
+    s = _shift([_blocks(targets, filt, k) for k in range(3)], probes, bound)
+    return Evaluation(s, _blocks(targets, _filtered(targets, preds, indices, [s]), 0))
 
 
 def estimate_noise(targets: list[Target], preds: list, indices: list[int]) -> None:

@@ -16,7 +16,10 @@ The share is the fraction of the residual energy the signature removes.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from scipy.optimize import minimize_scalar
 
 MIN_SHARE = 0.5
 
@@ -55,18 +58,22 @@ def signatures(targets, ev, preds, indices, sig: str, min_frequency: float | Non
         return []
     out = []
     scale = max(float(np.max(np.abs(y))) for _, y, _ in items)
-    best = None
-    for half in np.geomspace(1e-4 * scale, 0.1 * scale, 16):
-        X, R = [], []
-        for tg, y, r in items:
-            X.append(tg.band.apply(_play(y, half) - y)[:, None])
-            R.append(r)
-        share, coef = _lstsq_share(R, X)
-        if best is None or share > best[0]:
-            best = (share, half, coef[0])
+    def dead_band(half):
+        X = [tg.band.apply(_play(y, half) - y)[:, None] for tg, y, _ in items]
+        share, coef = _lstsq_share([r for _, _, r in items], X)
+        return share, half, coef[0]
+
+    grid = np.geomspace(1e-4 * scale, 0.1 * scale, 16)
+    trials = [dead_band(h) for h in grid]
+    k = int(np.argmax([t[0] for t in trials]))
+    lo_b, hi_b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+    fine = minimize_scalar(lambda lb: -dead_band(math.exp(lb))[0], bounds=(math.log(lo_b), math.log(hi_b)),
+                           method="bounded", options={"xatol": 0.01})
+    best = max(trials[k], dead_band(math.exp(fine.x)), key=lambda t: t[0])
     if best:
         share, half, c = best
         out.append({"signature": "dead band (backlash) on the measured signal", "share": round(share, 3),
+                    "parameters": {"half_width": float(f"{half:.4g}"), "amplitude_factor": round(float(c), 3)},
                     "detail": f"total width 2b = {2 * half:.3g} (b = {half:.3g}) in the units of {sig}, "
                               f"amplitude factor {c:.2f}"})
     X, R = [], []
