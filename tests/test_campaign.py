@@ -217,6 +217,17 @@ def test_scoring_rules():
     s = score.score_case(recal, {"verdict": "explained", "recalibrated": {"h0": 0.102e-3}})
     assert s["correct"] and s["param_errors"]["h0"] == pytest.approx(0.2)
     assert score.score_case(recal, None)["verdict"] == "failed"
+    # C_d and p_s move the bridge's flow gain C_d*sqrt(p_s/rho) alike: a p_s claim for a
+    # C_d truth is wrong by name, equivalent by observation; the flow gain is compared
+    cd = _truth("recal", recal={"C_d": 0.70})
+    p_equiv = PAPER.p_s * (0.70 / PAPER.C_d) ** 2
+    s = score.score_case(cd, {"verdict": "explained", "explanation": [
+        {"effect": "supply_pressure", "params": {"p_s": p_equiv * 1.02}}]})
+    assert not s["correct"] and s["equivalent"] and s["wrong"] == ["supply_pressure"]
+    gain_err = s["equivalent_errors"][score.FLOW_GAIN_CLASS]
+    true_dev = 0.70 / PAPER.C_d - 1.0
+    assert gain_err == pytest.approx((0.70 / PAPER.C_d) * (math.sqrt(1.02) - 1.0) / true_dev, rel=1e-9)
+    assert not score.score_case(cd, {"verdict": "explained", "recalibrated": {"h0": 1e-4}})["equivalent"]
 
 
 def test_scorer_runs_the_diagnosis_as_a_subprocess(tmp_path, demo):
@@ -246,6 +257,6 @@ def test_scorer_runs_the_diagnosis_as_a_subprocess(tmp_path, demo):
                        "--results", str(results)]) == 0
     text = results.read_text()
     assert "1 of 1 planned cases scored" in text
-    assert "| one | 1 | 1 | 1/1 | 0 | 5% | 1/1 |" in text
+    assert "| one | 1 | 1 | 1 | 1/1 | 0 | 5% | 1/1 |" in text
     rows = json.loads((tmp_path / "out" / "score.json").read_text())
     assert rows[0]["score"]["correct"] and rows[0]["run"]["returncode"] == 0

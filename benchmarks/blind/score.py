@@ -58,6 +58,22 @@ EFFECT_OFF = {"T_f": 0.0, "T_L": 0.0, "T_d": 0.0, "tau_e": 0.0, "G_l": 0.0, "F_c
               "bulk_modulus": math.inf}   # k_t and p_s: off = nominal
 
 
+# Observationally equivalent truths: the bridge's flow gain K_q is proportional to
+# C_d*sqrt(p_s/rho) (physics.md 3, tau_v = A_L/(K_q cos beta)); with incompressible
+# oil only the axial spring k_a*x (~0.1 % of the end forces) tells them apart.
+FLOW_GAIN_CLASS = "flow_gain C_d*sqrt(p_s/rho)"
+EQUIVALENT = {"supply_pressure": FLOW_GAIN_CLASS, "recal:C_d": FLOW_GAIN_CLASS,
+              "recal:rho": FLOW_GAIN_CLASS}
+
+
+def _flow_gain(nominal: dict, items: dict) -> float:
+    values = {k: nominal[k] for k in ("C_d", "p_s", "rho")}
+    for token, params in items.items():
+        if EQUIVALENT.get(token) == FLOW_GAIN_CLASS:
+            values.update({k: v for k, v in params.items() if k in values})
+    return values["C_d"] * math.sqrt(values["p_s"] / values["rho"])
+
+
 def _scale(param, value):
     """Compare bulk moduli as compliances (incompressible nominal = 0)."""
     if param == "bulk_modulus":
@@ -118,8 +134,8 @@ def score_case(truth: dict, diag: dict | None) -> dict:
     category = truth["category"]
     if diag is None:
         return {"verdict": "failed", "truth": sorted(true), "claimed": [], "found": [],
-                "missed": sorted(true), "wrong": [], "correct": False, "param_errors": {},
-                "covered": {}}
+                "missed": sorted(true), "wrong": [], "correct": False, "equivalent": False,
+                "equivalent_errors": {}, "param_errors": {}, "covered": {}}
     claimed, intervals = claimed_items(diag)
     verdict = diag.get("verdict", "?")
     found = sorted(set(true) & set(claimed))
@@ -142,8 +158,21 @@ def score_case(truth: dict, diag: dict | None) -> dict:
             band = intervals.get(token, {}).get(param)
             if isinstance(band, (list, tuple)) and len(band) == 2:
                 covered[key] = bool(min(band) <= value <= max(band))
+    # up to observational equivalence: tokens of one class compared as the class,
+    # and the class's combined quantity (the flow gain) compared instead of the parameter
+    cls = lambda tokens: {EQUIVALENT.get(t, t) for t in tokens}  # noqa: E731
+    if category == "none":
+        equivalent = correct
+    else:
+        equivalent = verdict == "explained" and cls(claimed) == cls(true)
+    equivalent_errors = {}
+    if FLOW_GAIN_CLASS in cls(true) & cls(claimed) and not (set(true) & set(claimed) & set(EQUIVALENT)):
+        g0 = _flow_gain(nominal, {})
+        g_true, g_claim = _flow_gain(nominal, true), _flow_gain(nominal, claimed)
+        equivalent_errors[FLOW_GAIN_CLASS] = abs(g_claim - g_true) / abs(g_true - g0)
     return {"verdict": verdict, "truth": sorted(true), "claimed": sorted(claimed), "found": found,
             "missed": sorted(set(true) - set(claimed)), "wrong": wrong, "correct": correct,
+            "equivalent": equivalent, "equivalent_errors": equivalent_errors,
             "param_errors": errors, "covered": covered}
 
 
@@ -237,9 +266,9 @@ def markdown(rows: list[dict], n_planned: int, header_note: str = "") -> str:
              ""]
     # summary per category
     lines += ["## Summary", "",
-              "| truth | cases | correct | true items named | wrong claims | median param error | "
-              "true value in 95 % interval | mean time [s] |",
-              "|---|---|---|---|---|---|---|---|"]
+              "| truth | cases | correct | correct up to equivalence | true items named | wrong claims | "
+              "median param error | true value in 95 % interval | mean time [s] |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for cat in CATEGORIES + ("all",):
         sel = [r for r in done if cat == "all" or r["truth"]["category"] == cat]
         if not sel:
@@ -251,6 +280,7 @@ def markdown(rows: list[dict], n_planned: int, header_note: str = "") -> str:
         times = [r["run"]["seconds"] for r in sel if isinstance(r["run"].get("seconds"), (int, float))]
         lines.append(
             f"| {cat} | {len(sel)} | {sum(r['score']['correct'] for r in sel)} | "
+            f"{sum(r['score'].get('equivalent', r['score']['correct']) for r in sel)} | "
             f"{n_found}/{n_true} | {sum(len(r['score']['wrong']) for r in sel)} | "
             f"{(_pct(statistics.median(errs)) if errs else '-')} | "
             f"{(f'{sum(cov)}/{len(cov)}' if cov else '-')} | "
@@ -279,9 +309,15 @@ def markdown(rows: list[dict], n_planned: int, header_note: str = "") -> str:
         lines.append(
             f"| {t['case']} | {t['case_seed']} | {_fmt_truth(t)} | {c['theta']:.1%} / {c['x']:.1%} | "
             f"{s['verdict']}{'' if run.get('returncode') in (0, None) else ' (exit ' + str(run['returncode']) + ')'} | "
-            f"{', '.join(s['claimed']) or '-'} | {'yes' if s['correct'] else 'no'} | "
-            f"{', '.join(s['wrong']) or '-'} | {_fmt_err(s['param_errors'])} | "
+            f"{', '.join(s['claimed']) or '-'} | "
+            f"{'yes' if s['correct'] else ('equivalent' if s.get('equivalent') else 'no')} | "
+            f"{', '.join(s['wrong']) or '-'} | "
+            f"{_fmt_err({**s['param_errors'], **s.get('equivalent_errors', {})})} | "
             f"{(f'{sec:.0f}' if isinstance(sec, (int, float)) else '-')} |")
+    if any(r["score"].get("equivalent") and not r["score"]["correct"] for r in done):
+        lines += ["", "`equivalent`: the claim is wrong by name but observationally equivalent: "
+                  f"{FLOW_GAIN_CLASS} (the bridge's flow gain) is what the recordings fix; its error "
+                  "is then given as `flow_gain` against the true flow gain."]
     failed = [r for r in done if r["score"]["verdict"] == "failed"]
     if failed:
         lines += ["", "## Failed runs", ""]
