@@ -33,7 +33,7 @@ from .describe import describe
 from .discriminate import discriminate
 from .fit import Context, evaluate_values
 from .hypotheses import vocabulary
-from .localize import block_features, located
+from .localize import block_features, high_band_located, located
 from .noise import MAX_SHIFT_SAMPLES, MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE, Z_SIGNIFICANT
 from .replay import SCREEN_TIMESTEP_S, Replayer, Spec, split_effects
 from .residuals import SIGNALS, estimate_noise, evaluate, make_targets
@@ -85,6 +85,17 @@ def mismatch_findings(ev, targets) -> list[dict]:
             out.append({"scope": targets[i].info.name, "signal": sig,
                         "excess_nrmse": round(b.excess.excess_nrmse, 5),
                         "noise_nrmse": round(b.excess.noise_nrmse, 5), "tolerance": RECORDING_TOLERANCE})
+    for sig in SIGNALS:
+        hfs = [b for (i, s), b in ev.hf.items() if s == sig]
+        ref = sum(b.reference_ms for b in hfs)
+        extra = sum(b.extra_power for b in hfs)
+        if ref > 0 and math.sqrt(extra / ref) > SET_TOLERANCE:
+            out.append({"scope": "whole set", "signal": sig, "band": "above the comparison band",
+                        "excess_nrmse": round(math.sqrt(extra / ref), 5), "tolerance": SET_TOLERANCE})
+    for (i, sig), b in ev.hf.items():
+        if b.excess_nrmse > RECORDING_TOLERANCE:
+            out.append({"scope": targets[i].info.name, "signal": sig, "band": "above the comparison band",
+                        "excess_nrmse": round(b.excess_nrmse, 5), "tolerance": RECORDING_TOLERANCE})
     return out
 
 
@@ -156,11 +167,13 @@ def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, pr
         if p is None:
             raise Valve2dError(f"{recs[i].path}: the nominal model cannot be simulated on this recording "
                                f"(numerically unstable with these parameters)")
-    estimate_noise(targets, preds, all_idx)
+    estimate_noise(targets, preds, all_idx, params.T)
     ev_nom = evaluate(targets, preds, all_idx)
     findings = mismatch_findings(ev_nom, targets)
     features = block_features(targets, ev_nom, preds, all_idx, params)
     loc, overview = located([f for f in features if f.significant]) if findings else ([], {})
+    if any(f.get("band") for f in findings):
+        loc = high_band_located(ev_nom, targets) + loc
     timing["nominal_s"] = time.perf_counter() - clock
 
     sig_med = {sig: float(np.median([tg.sigma[sig] for tg in targets if sig in tg.sigma]))

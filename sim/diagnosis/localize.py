@@ -371,3 +371,37 @@ def _overview(sig, blocks) -> str:
     for b in others:
         words.append(f"{b.label}: {_pct(b.excess_nrmse)}")
     return f"{sig}: " + "; ".join(words)
+
+
+def high_band_located(ev, targets) -> list[dict]:
+    """Located entries for power above the comparison band that the model lacks."""
+    from .highband import extra_band_words
+    from .noise import RECORDING_TOLERANCE
+
+    entries = []
+    for sig in ("theta", "x"):
+        blocks = [b for (i, s), b in ev.hf.items() if s == sig and b.excess_nrmse > 0]
+        total = sum(b.excess_nrmse**2 for b in blocks)
+        if total <= 0:
+            continue
+        flagged = [b for b in blocks if b.excess_nrmse > RECORDING_TOLERANCE]
+        if not flagged:
+            continue
+        flagged.sort(key=lambda b: -b.excess_nrmse)
+        share = sum(b.excess_nrmse**2 for b in flagged) / total
+        extra = sum(b.extra_by_band for b in flagged if b.extra_by_band.shape == flagged[0].extra_by_band.shape)
+        band = extra_band_words(targets[flagged[0].index].hb, extra)
+        names = [targets[b.index].info.label for b in flagged]
+        amps = [targets[b.index].info.amplitude_frac for b in flagged]
+        worst = flagged[0]
+        summary = (f"{sig} carries power at {band[0] / 1e3:.2f}-{band[1] / 1e3:.2f} kHz that the model lacks "
+                   f"(beyond noise and twice the model's own PWM ripple), up to {100 * worst.excess_nrmse:.1f} % of "
+                   f"the signal RMS on {targets[worst.index].info.label}; in {', '.join(names[:4])}"
+                   f"{' ...' if len(names) > 4 else ''}: an oscillation above the comparison band, compared by "
+                   f"power, not waveform")
+        entries.append({"signal": sig, "experiment": "above the comparison band",
+                        "band_hz": [round(band[0], 1), round(band[1], 1)],
+                        "amplitude_frac": [round(min(amps), 3), round(max(amps), 3)],
+                        "cycle_region": "high-frequency oscillation", "share": round(share, 3),
+                        "recordings": names, "summary": summary})
+    return entries

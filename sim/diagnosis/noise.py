@@ -2,8 +2,11 @@
 
 Two things make a recording differ from an honest simulation of the same valve:
 
-1. Measurement noise. It is estimated from the data themselves: the fourth
-   difference of the raw residual r = recorded - simulated,
+1. Measurement noise. It is estimated from the data themselves, as the
+   smaller of two estimates that any content other than white noise can only
+   inflate: the median Welch level of the raw residual r = recorded -
+   simulated between 0.3 and 0.49 fs away from the PWM harmonics (blind to a
+   narrow-band oscillation), and the fourth difference of r,
 
        d4[i] = r[i] - 4 r[i+1] + 6 r[i+2] - 4 r[i+3] + r[i+4],
 
@@ -120,6 +123,28 @@ def white_noise_sigma(residual: np.ndarray) -> float:
     d4 = np.diff(residual, 4)
     mad = np.median(np.abs(d4 - np.median(d4)))
     return float(mad * _MAD_TO_SIGMA / math.sqrt(_C84))
+
+
+def spectral_noise_sigma(residual: np.ndarray, sample_rate_hz: float, pwm_hz: float) -> float | None:
+    """Per-sample white-noise sigma from the median Welch level of the residual in
+    [0.3, 0.49] fs, away from the PWM harmonics k/T (+-min(600 Hz, 0.3/T)).
+
+    The median over frequency bins is blind to narrow-band content (an
+    oscillation the model lacks), which inflates the 4th-difference estimate;
+    None when the band holds too few clean bins (low sampling rates)."""
+    from scipy.signal import welch
+
+    n = len(residual)
+    if n < 256:
+        return None
+    f, p = welch(residual, fs=sample_rate_hz, nperseg=min(256, n // 4), detrend="constant")
+    keep = (f >= 0.3 * sample_rate_hz) & (f <= 0.49 * sample_rate_hz)
+    guard = min(600.0, 0.3 * pwm_hz)
+    k = np.round(f / pwm_hz)
+    keep &= np.abs(f - k * pwm_hz) > guard
+    if keep.sum() < 8:
+        return None
+    return float(math.sqrt(np.median(p[keep]) * 0.5 * sample_rate_hz))
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,11 @@ score of a model, the mean over blocks of mean(w^2 r^2), is a reduced
 chi-square that is about 1 or less when the model agrees with the data and
 grows with every missing piece of physics. Each block counts once, whatever
 its length, so that a small-amplitude dwell weighs as much as a full-stroke one.
+
+Above the band, each block also has a phase-free high-band block
+(highband.py) whose cost is added to the score (the score stays normalised by
+the number of time-domain blocks: for an honest model the high-band costs are
+small).
 """
 from __future__ import annotations
 
@@ -20,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .describe import RecordingInfo
+from .highband import HighBand, band_powers, hf_block, high_band, noise_powers
 from .noise import MAX_SHIFT_SAMPLES, MODEL_FORM_FLOOR, BandLimit, Excess, band_limit, pooled
 
 SIGNALS = ("theta", "x")
@@ -38,6 +44,9 @@ class Target:
     band: BandLimit
     inputs: np.ndarray | None = None            # u (digital) or imposed theta (valve) on the grid
     sigma: dict = field(default_factory=dict)   # per-sample white-noise sigma, per signal
+    hb: HighBand | None = None                  # the high band above the comparison band
+    rec_hf: dict = field(default_factory=dict)  # recorded band powers and their dof, per signal
+    ripple_hf: dict = field(default_factory=dict)  # the nominal model's band powers, per signal
 
     @property
     def sample_period(self) -> float:
@@ -66,8 +75,12 @@ def make_targets(recordings, infos, controller_period_s: float) -> list[Target]:
         rms = {sig: float(np.sqrt(np.mean(recorded[sig] ** 2))) for sig in signals}
         source = rec.theta if rec.experiment == "valve" else rec.u
         inputs = source.copy() if uniform else np.interp(grid, t_rel, source)
-        out.append(Target(i, info, grid, recorded, signals, rms, band_limit(1.0 / dt, controller_period_s),
-                          inputs))
+        band = band_limit(1.0 / dt, controller_period_s)
+        tg = Target(i, info, grid, recorded, signals, rms, band, inputs,
+                    hb=high_band(band.cutoff_hz, 1.0 / dt, len(grid)))
+        if tg.hb is not None:
+            tg.rec_hf = {sig: band_powers(tg.hb, recorded[sig]) for sig in signals}
+        out.append(tg)
     return out
 
 
@@ -91,21 +104,25 @@ class Evaluation:
     shift: float
     blocks: dict
     failed: bool = False
+    hf: dict = field(default_factory=dict)     # (i, sig) -> highband.HFBlock
 
     @property
     def score(self) -> float:
         if self.failed or not self.blocks:
             return math.inf
-        return float(np.mean([b.cost for b in self.blocks.values()]))
+        total = sum(b.cost for b in self.blocks.values()) + sum(b.cost for b in self.hf.values())
+        return float(total / len(self.blocks))
 
     def vector(self, targets: list[Target]) -> np.ndarray:
-        """Weighted, decimated residual for least squares: its sum of squares is
-        about n_blocks * score."""
+        """Weighted, decimated residual for least squares (time-domain blocks, then
+        high-band blocks): its sum of squares is about n_blocks * score."""
         parts = []
         for (i, sig), b in self.blocks.items():
             k = targets[i].band.decimation
             r = b.residual[::k]
             parts.append(r * (b.weight / math.sqrt(len(r))))
+        for b in self.hf.values():
+            parts.append(b.d * b.weight)
         return np.concatenate(parts)
 
     def block_slices(self, targets: list[Target]) -> list[tuple[tuple, slice]]:
@@ -114,6 +131,9 @@ class Evaluation:
             n = len(b.residual[:: targets[key[0]].band.decimation])
             out.append((key, slice(start, start + n)))
             start += n
+        for key, b in self.hf.items():
+            out.append((("hf",) + key, slice(start, start + len(b.d))))
+            start += len(b.d)
         return out
 
     def pooled(self, sig: str) -> Excess | None:
@@ -211,20 +231,42 @@ def evaluate(targets: list[Target], preds: list, indices: list[int], shift: floa
     _shift): the predictions are read at t - s."""
     if any(p is None for p in preds):
         return Evaluation(0.0, {}, failed=True)
+    hf = _hf_blocks(targets, preds, indices)
     if shift is not None:
-        return Evaluation(shift, _blocks(targets, _filtered(targets, preds, indices, [shift]), 0))
+        return Evaluation(shift, _blocks(targets, _filtered(targets, preds, indices, [shift]), 0), hf=hf)
     bound = MAX_SHIFT_SAMPLES * min(targets[i].sample_period for i in indices)
     probes = (-bound, 0.0, bound)
     filt = _filtered(targets, preds, indices, probes)
     s = _shift([_blocks(targets, filt, k) for k in range(3)], probes, bound)
-    return Evaluation(s, _blocks(targets, _filtered(targets, preds, indices, [s]), 0))
+    return Evaluation(s, _blocks(targets, _filtered(targets, preds, indices, [s]), 0), hf=hf)
 
 
-def estimate_noise(targets: list[Target], preds: list, indices: list[int]) -> None:
-    """Per-sample noise sigma of every block, from the raw residual to `preds`."""
-    from .noise import white_noise_sigma
+def _hf_blocks(targets, preds, indices) -> dict:
+    out = {}
+    for i, pred in zip(indices, preds):
+        tg = targets[i]
+        if tg.hb is None or not tg.ripple_hf:
+            continue
+        for sig in tg.signals:
+            p_rec, dof = tg.rec_hf[sig]
+            p_pred, _ = band_powers(tg.hb, np.interp(tg.t, pred.t, getattr(pred, sig)))
+            out[i, sig] = hf_block(i, sig, p_rec, dof, p_pred, noise_powers(tg.hb, tg.sigma.get(sig, 0.0)),
+                                   tg.ripple_hf[sig], tg.rms[sig])
+    return out
+
+
+def estimate_noise(targets: list[Target], preds: list, indices: list[int], controller_period_s: float) -> None:
+    """Per-sample noise sigma of every block from the raw residual to the nominal
+    `preds` (the smaller of the spectral and the 4th-difference estimate, noise.py),
+    and the nominal model's own high-band powers (its PWM ripple)."""
+    from .noise import spectral_noise_sigma, white_noise_sigma
 
     for i, pred in zip(indices, preds):
         tg = targets[i]
         for sig in tg.signals:
-            tg.sigma[sig] = white_noise_sigma(_raw(tg, pred, sig, 0.0))
+            raw = _raw(tg, pred, sig, 0.0)
+            d4 = white_noise_sigma(raw)
+            spec = spectral_noise_sigma(raw, 1.0 / tg.sample_period, 1.0 / controller_period_s)
+            tg.sigma[sig] = d4 if spec is None else min(d4, spec)
+            if tg.hb is not None:
+                tg.ripple_hf[sig] = band_powers(tg.hb, np.interp(tg.t, pred.t, getattr(pred, sig)))[0]

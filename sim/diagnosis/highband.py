@@ -1,0 +1,116 @@
+"""Above the comparison band: what the valve does that the model lacks, phase-free.
+
+Above f_c (noise.py) a time-domain comparison is meaningless twice over:
+implementations differ honestly in PWM ripple there, and what matters
+physically there, a self-excited oscillation (oil column against the spool,
+a coupling resonance rung by the PWM), has a phase no model can reproduce
+sample by sample (a 0.1 % change of the bulk modulus shifts such an
+oscillation by a third of its RMS). So the high band is compared by power:
+Welch spectra of the recorded and the predicted signal, summed over bands of
+HF_BAND_HZ from f_c to fs/2,
+
+    d_j = sqrt(P_rec,j) - sqrt(P_pred,j + P_noise,j),
+
+with P_noise,j = sigma^2 * width_j / (fs/2) for white noise of per-sample
+sigma. A block's cost is sum_j d_j^2 over (the nominal model's own high-band
+power, i.e. its PWM ripple, + (floor * RMS)^2 + noise power): ripple
+differences between implementations stay near 1, an oscillation the model
+lacks does not.
+
+A high-band mismatch is recorded power beyond noise, beyond four times the
+nominal model's power in that band (twice its ripple amplitude: no honest
+PWM implementation differs by more) and beyond four standard errors of the
+Welch estimate, summed over bands; above RECORDING_TOLERANCE of the signal
+RMS (set: SET_TOLERANCE) it is reported.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import welch
+
+from .noise import MODEL_FORM_FLOOR
+
+HF_BAND_HZ = 250.0
+_NPERSEG = 512
+_RIPPLE_POWER_ALLOWANCE = 4.0
+
+
+@dataclass(frozen=True)
+class HighBand:
+    """Band edges and Welch settings for one sampling rate."""
+
+    edges: np.ndarray       # [Hz], from f_c to fs/2
+    sample_rate_hz: float
+    nperseg: int
+
+    @property
+    def centres(self) -> np.ndarray:
+        return 0.5 * (self.edges[1:] + self.edges[:-1])
+
+
+def high_band(cutoff_hz: float, sample_rate_hz: float, n_samples: int) -> HighBand | None:
+    nyq = 0.5 * sample_rate_hz
+    if nyq <= cutoff_hz * 1.5 or n_samples < 64:
+        return None
+    edges = np.append(np.arange(cutoff_hz, nyq - 0.5 * HF_BAND_HZ, HF_BAND_HZ), nyq)
+    return HighBand(edges, sample_rate_hz, min(_NPERSEG, n_samples // 4))
+
+
+def band_powers(hb: HighBand, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(power per band [unit^2], degrees of freedom per band) of y's Welch spectrum."""
+    f, p = welch(y, fs=hb.sample_rate_hz, nperseg=hb.nperseg, detrend="constant")
+    df = f[1] - f[0]
+    n_seg = max(1, (len(y) - hb.nperseg // 2) // (hb.nperseg // 2))
+    idx = np.clip(np.searchsorted(hb.edges, f, side="right") - 1, -1, len(hb.edges) - 1)
+    out = np.zeros(len(hb.edges) - 1)
+    bins = np.zeros(len(hb.edges) - 1)
+    inside = (idx >= 0) & (idx < len(out)) & (f >= hb.edges[0])
+    np.add.at(out, idx[inside], p[inside] * df)
+    np.add.at(bins, idx[inside], 1.0)
+    return out, 2.0 * n_seg * np.maximum(bins, 1.0)
+
+
+def noise_powers(hb: HighBand, sigma: float) -> np.ndarray:
+    return sigma**2 * np.diff(hb.edges) / (0.5 * hb.sample_rate_hz)
+
+
+@dataclass
+class HFBlock:
+    index: int
+    signal: str
+    d: np.ndarray              # sqrt(P_rec) - sqrt(P_pred + P_noise), per band
+    weight: float
+    extra_power: float         # recorded power beyond noise, ripple allowance and fluctuation
+    extra_by_band: np.ndarray
+    reference_ms: float
+
+    @property
+    def cost(self) -> float:
+        return float(np.sum(self.d**2)) * self.weight**2
+
+    @property
+    def excess_nrmse(self) -> float:
+        return math.sqrt(self.extra_power / self.reference_ms) if self.reference_ms > 0 else 0.0
+
+
+def hf_block(index, sig, p_rec, dof, p_pred, p_noise, p_ripple_nominal, rms) -> HFBlock:
+    d = np.sqrt(p_rec) - np.sqrt(p_pred + p_noise)
+    weight = 1.0 / math.sqrt(float(np.sum(p_ripple_nominal)) + (MODEL_FORM_FLOOR * rms) ** 2
+                             + float(np.sum(p_noise)) + 1e-300)
+    std = (p_noise + p_pred) * np.sqrt(2.0 / dof)
+    extra = np.maximum(0.0, p_rec - p_noise - _RIPPLE_POWER_ALLOWANCE * p_pred - 4.0 * std)
+    return HFBlock(index, sig, d, weight, float(np.sum(extra)), extra, rms**2)
+
+
+def extra_band_words(hb: HighBand, extra: np.ndarray) -> tuple[float, float]:
+    """Band [Hz] holding 10..90 % of the extra power."""
+    c = np.cumsum(extra)
+    if c[-1] <= 0:
+        return (float(hb.edges[0]), float(hb.edges[-1]))
+    c /= c[-1]
+    lo = hb.edges[int(np.searchsorted(c, 0.1))]
+    hi = hb.edges[min(int(np.searchsorted(c, 0.9)) + 1, len(hb.edges) - 1)]
+    return (float(lo), float(hi))
