@@ -168,7 +168,7 @@ def build_model(params: ValveParameters, effects: tuple[Effect, ...] = (),
 def plugin_state_layout() -> dict[str, int]:
     """Offsets of the plugin's state slots (mirrors the enum in valve_plugin.c)."""
     names = ["current_a", "current_b", "chamber_pressure", "slips", "tooth_offset",
-             "bridge_force", "stepper_torque", "unstable"]
+             "bridge_force", "stepper_torque", "unstable", "slide_velocity_change"]
     assert library().v2d_plugin_nstate() == len(names), "plugin state layout changed"
     return {n: i for i, n in enumerate(names)}
 

@@ -51,6 +51,7 @@ def _declare(lib: ctypes.CDLL) -> None:
         "v2d_orifice_flow": (d, [d, d, d, d]),
         "v2d_chamber_net_inflow": (d, [p(BridgeParams), d, d, p(d)]),
         "v2d_chamber_pressure": (d, [p(BridgeParams), d, d, d, p(d)]),
+        "v2d_chamber_flow_gain": (d, [p(BridgeParams), d, d]),
         "v2d_chamber_pressure_step": (d, [p(BridgeParams), d, d, d, d, d, d]),
         "v2d_stepper_torque": (d, [d, ctypes.c_int, d, d, d]),
         "v2d_coulomb": (d, [d, d, d, p(d)]),

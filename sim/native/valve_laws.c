@@ -56,11 +56,20 @@ double v2d_chamber_net_inflow(const v2d_bridge_params* p, double e, double p_c,
   return q_a - q_b - p->G_l * p_c;
 }
 
+double v2d_chamber_flow_gain(const v2d_bridge_params* p, double e, double p_c) {
+  double h_a, h_b;
+  v2d_opening_heights(p, e, &h_a, &h_b);
+  double ca = v2d_crescent_chord(h_a, p->r_d), cb = v2d_crescent_chord(h_b, p->r_d);
+  double qa = v2d_orifice_flow(p->C_d, ca, p->p_s - p_c, p->rho);
+  double qb = v2d_orifice_flow(p->C_d, cb, p_c, p->rho);
+  return cos(p->beta) * (qa + qb);
+}
+
 /* Safeguarded Newton for a strictly decreasing scalar function f(p) = 0. */
 double v2d_solve_decreasing(v2d_decreasing_fn f, const void* ctx, double guess,
-                            double scale) {
+                            double scale, double tol) {
   double lo = -INFINITY, hi = INFINITY, d = 0.0;
-  double x = guess, step = scale, tol = 1e-12 * scale;
+  double x = guess, step = scale;
   for (int k = 0; k < 200; k++) {
     double fx = f(ctx, x, &d);
     if (fx == 0.0) return x;
@@ -74,7 +83,7 @@ double v2d_solve_decreasing(v2d_decreasing_fn f, const void* ctx, double guess,
         next = 0.5 * (lo + hi);            /* bisect */
       }
     }
-    if (fabs(next - x) <= tol) return next;
+    if (fabs(next - x) <= tol) return x;   /* x: the last point evaluated */
     x = next;
   }
   return x;
@@ -164,7 +173,7 @@ double v2d_chamber_pressure(const v2d_bridge_params* p, double e,
   if (!closed || p->G_l > 0.0) {
     chamber_ctx c = {p, e, q, 0.0, 0.0};
     pc = v2d_solve_decreasing(incompressible_residual, &c, closed ? pc : p_guess,
-                          0.5 * p->p_s);
+                              0.5 * p->p_s, 1e-12 * p->p_s);
   }
   if (flow_pressure_coef) {
     *flow_pressure_coef = orifice_slope(p->C_d, a_a, p->p_s - pc, p->rho) +
@@ -190,7 +199,8 @@ double v2d_chamber_pressure_step(const v2d_bridge_params* p, double e,
   double area_l = M_PI * p->R * p->R;
   chamber_ctx c = {p, e, area_l * spool_velocity, h * bulk_modulus / volume,
                    p_now};
-  return v2d_solve_decreasing(compressible_residual, &c, p_now, 0.5 * p->p_s);
+  return v2d_solve_decreasing(compressible_residual, &c, p_now, 0.5 * p->p_s,
+                              1e-12 * p->p_s);
 }
 
 double v2d_stepper_torque(double T_m, int Z, double i_a, double i_b,

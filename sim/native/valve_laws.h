@@ -52,6 +52,12 @@ double v2d_orifice_flow(double C_d, double area, double dp, double rho);
 double v2d_chamber_net_inflow(const v2d_bridge_params* p, double e, double p_c,
                               double* d_inflow_d_pc);
 
+/* Flow gain of the bridge at fixed chamber pressure:
+ *   K_x = d(Q_A - Q_B)/de = C_d cos(beta) [chord(h_A) sgn(p_s - p_c) sqrt(2|p_s - p_c|/rho)
+ *                                         + chord(h_B) sgn(p_c) sqrt(2|p_c|/rho)]
+ * (at the null: K_q cos(beta) of physics.md section 3, paper Eq. 2). */
+double v2d_chamber_flow_gain(const v2d_bridge_params* p, double e, double p_c);
+
 /* Chamber pressure of the incompressible bridge: the root p_c of
  *   A_L x' = Q_A(p_c) - Q_B(p_c) - G_l p_c        (continuity, physics.md 3)
  * found by a safeguarded Newton iteration from the guess p_guess.
@@ -81,11 +87,12 @@ double v2d_stepper_torque(double T_m, int Z, double i_a, double i_b,
 double v2d_coulomb(double F, double v, double v_scale, double* slope);
 
 /* Root of a strictly decreasing scalar function f (f(ctx, p, &dfdp)) by a
- * safeguarded Newton iteration: the bracket is grown from guess +- scale, and
- * a Newton step that leaves it is replaced by bisection. */
+ * safeguarded Newton iteration: the bracket is grown from guess in steps of
+ * scale, a Newton step that leaves it is replaced by bisection; it stops when
+ * a step is below tol and returns the last point evaluated. */
 typedef double (*v2d_decreasing_fn)(const void* ctx, double p, double* dfdp);
 double v2d_solve_decreasing(v2d_decreasing_fn f, const void* ctx, double guess,
-                            double scale);
+                            double scale, double tol);
 
 #ifdef __cplusplus
 }

@@ -52,6 +52,7 @@ enum {
   ST_BRIDGE_FORCE,      /* physical bridge force A_L p_c - A_R p_s [N] */
   ST_STEPPER_TORQUE,    /* electromagnetic torque T_e [N m] */
   ST_UNSTABLE,          /* set to 1 if a non-finite value appeared */
+  ST_SLIDE_DV,          /* last step's change of spool velocity (Newton guess) */
   NSTATE
 };
 
@@ -212,10 +213,9 @@ static double slide_residual(const void* vctx, double v1, double* dgdv) {
   c->s_fric = s_fric;
   double force = area_l * p - 0.5 * area_l * c->bp->p_s + c->f_spring -
                  c->b_x * v1 + f_fric;
-  /* slope: d/dv1 of (force - inertia), negative; the e-dependence through
-   * h/2 is estimated from the bridge's null gain (Newton only; the bracket
-   * makes the root exact) */
-  *dgdv = -(c->mass / c->h + c->b_x + area_l * area_l / k_c + s_fric);
+  /* exact slope d/dv1 of (force - inertia): dp/dv1 = -(A_L + K_x h/2)/K_c */
+  double k_x = v2d_chamber_flow_gain(c->bp, e, p);
+  *dgdv = -(c->mass / c->h + c->b_x + area_l * (area_l + 0.5 * c->h * k_x) / k_c + s_fric);
   return force - c->mass * (v1 - c->v0) / c->h;
 }
 
@@ -284,9 +284,12 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
   } else {
     slide_step c = {&bp, lead, spool_angle_mid(m, v, d), x0, v0, mass, h,
                     f_spring, b_x, F_c, st[ST_CHAMBER_PRESSURE], 0.0, 0.0};
-    v1 = v2d_solve_decreasing(slide_residual, &c, v0, 0.1);
-    double dummy;
-    slide_residual(&c, v1, &dummy);   /* outputs at the root */
+    /* guess: the last step's velocity change carried on; the tolerance
+     * 1e-9 m/s moves x by 2.5e-14 m a step, far below anything measurable */
+    double guess = v0 + st[ST_SLIDE_DV];
+    if (!isfinite(guess)) guess = v0;
+    v1 = v2d_solve_decreasing(slide_residual, &c, guess, 0.01, 1e-9);  /* c: outputs at v1 */
+    st[ST_SLIDE_DV] = v1 - v0;
     p_c = c.p_c;
     slope_new = area_l * area_l / c.k_c + c.s_fric;
     /* the force that makes MuJoCo's implicit update land exactly on v1:
