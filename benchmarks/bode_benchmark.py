@@ -87,7 +87,7 @@ def accuracy():
     return fine_dt, rows, worst
 
 
-def report(wall, batch, acc) -> str:
+def report(wall, batch, acc, load) -> str:
     cli, sweep = wall
     n_runs, groups, steps, batched, looped = batch
     fine_dt, rows, worst = acc
@@ -95,7 +95,8 @@ def report(wall, batch, acc) -> str:
         "# Bode benchmark",
         "",
         f"Machine: {os.cpu_count()} cores; default sweep = 4 amplitudes x 30 frequencies "
-        f"(5 Hz to 950 Hz), pwm, dt = {DEFAULT_TIMESTEP_S * 1e6:g} us.",
+        f"(5 Hz to 950 Hz), pwm, dt = {DEFAULT_TIMESTEP_S * 1e6:g} us. Load average (1 min) "
+        f"before / after: {load[0]:.2f} / {load[1]:.2f} (the machine is shared: timings are upper bounds).",
         "",
         "## Wall-clock time (best of repeats)",
         "",
@@ -135,10 +136,11 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="one repeat, no results file")
     args = ap.parse_args()
     repeats = 1 if args.quick else 3
+    load_before = os.getloadavg()[0]
     wall = wall_clock(repeats)
     batch = batching(repeats)
     acc = accuracy()
-    text = report(wall, batch, acc)
+    text = report(wall, batch, acc, (load_before, os.getloadavg()[0]))
     print(text)
     if not args.quick:
         out = HERE / "results"
