@@ -227,7 +227,15 @@ def test_scoring_rules():
     gain_err = s["equivalent_errors"][score.FLOW_GAIN_CLASS]
     true_dev = 0.70 / PAPER.C_d - 1.0
     assert gain_err == pytest.approx((0.70 / PAPER.C_d) * (math.sqrt(1.02) - 1.0) / true_dev, rel=1e-9)
+    assert not s["missed_listed_as_equally_good"]
     assert not score.score_case(cd, {"verdict": "explained", "recalibrated": {"h0": 1e-4}})["equivalent"]
+    # the truth offered among the alternatives the recordings cannot tell apart
+    s = score.score_case(cd, {"verdict": "explained", "explanation": [
+        {"effect": "supply_pressure", "params": {"p_s": p_equiv},
+         "equally_good": [{"hypothesis": "recalibration:C_d", "params": {"C_d": 0.70}}]}]})
+    assert s["missed_listed_as_equally_good"] and s["alternatives"] == ["recal:C_d"]
+    assert score.hypothesis_tokens("spool_friction + recalibration:p_s") == {"spool_friction", "supply_pressure"}
+    assert score.hypothesis_tokens("sensor_delay[x]") == {"sensor_delay"}
 
 
 def test_scorer_runs_the_diagnosis_as_a_subprocess(tmp_path, demo):

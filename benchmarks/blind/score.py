@@ -115,7 +115,36 @@ def claimed_items(diag: dict) -> tuple[dict[str, dict], dict[str, dict]]:
     for param, value in (diag.get("recalibrated") or {}).items():
         token = recal_token(param)
         items.setdefault(token, {})[param] = value
+    # valve2d's diagnosis also lists its recalibrations with intervals (an extension
+    # of recordings.md); use those intervals when present
+    for entry in diag.get("recalibration") or []:
+        if isinstance(entry, dict) and entry.get("parameter") in (diag.get("recalibrated") or {}):
+            token = recal_token(entry["parameter"])
+            intervals.setdefault(token, {}).update(entry.get("interval95") or {})
     return items, intervals
+
+
+def hypothesis_tokens(text: str) -> set[str]:
+    """Tokens of a hypothesis label: 'spool_friction + recalibration:C_d', 'sensor_delay[x]'."""
+    tokens = set()
+    for part in str(text).split("+"):
+        name = part.strip().split("[", 1)[0]
+        if name.startswith("recalibration:"):
+            tokens.add(recal_token(name.split(":", 1)[1]))
+        elif name:
+            tokens.add(name)
+    return tokens
+
+
+def alternative_items(diag: dict) -> set[str]:
+    """Tokens of the `equally_good` alternatives a diagnosis lists beside its claims
+    (an extension of recordings.md: what the recordings cannot tell apart)."""
+    tokens = set()
+    for entry in list(diag.get("explanation") or []) + list(diag.get("recalibration") or []):
+        for alt in (entry.get("equally_good") or []) if isinstance(entry, dict) else []:
+            if isinstance(alt, dict):
+                tokens |= hypothesis_tokens(alt.get("hypothesis", ""))
+    return tokens
 
 
 def _effect_names():
@@ -170,8 +199,12 @@ def score_case(truth: dict, diag: dict | None) -> dict:
         g0 = _flow_gain(nominal, {})
         g_true, g_claim = _flow_gain(nominal, true), _flow_gain(nominal, claimed)
         equivalent_errors[FLOW_GAIN_CLASS] = abs(g_claim - g_true) / abs(g_true - g0)
+    missed = set(true) - set(claimed)
+    alternatives = alternative_items(diag)
     return {"verdict": verdict, "truth": sorted(true), "claimed": sorted(claimed), "found": found,
-            "missed": sorted(set(true) - set(claimed)), "wrong": wrong, "correct": correct,
+            "missed": sorted(missed), "wrong": wrong, "correct": correct,
+            "alternatives": sorted(alternatives),
+            "missed_listed_as_equally_good": bool(missed) and missed <= alternatives,
             "equivalent": equivalent, "equivalent_errors": equivalent_errors,
             "param_errors": errors, "covered": covered}
 
@@ -301,7 +334,7 @@ def markdown(rows: list[dict], n_planned: int, header_note: str = "") -> str:
               "|---|---|---|---|---|---|---|---|---|---|"]
     versions = sorted({str(r["run"].get("diagnosis_version", "unknown")) for r in done})
     if versions:
-        lines[3:3] = [f"Diagnosis code (last commit of sim/diagnosis/ at each run): {'; '.join(versions)}.", ""]
+        lines[4:4] = [f"Diagnosis code (last commit of sim/diagnosis/ at each run): {'; '.join(versions)}.", ""]
     for r in done:
         t, s, run = r["truth"], r["score"], r["run"]
         c = t["concealment_nrmse"]
@@ -310,7 +343,8 @@ def markdown(rows: list[dict], n_planned: int, header_note: str = "") -> str:
             f"| {t['case']} | {t['case_seed']} | {_fmt_truth(t)} | {c['theta']:.1%} / {c['x']:.1%} | "
             f"{s['verdict']}{'' if run.get('returncode') in (0, None) else ' (exit ' + str(run['returncode']) + ')'} | "
             f"{', '.join(s['claimed']) or '-'} | "
-            f"{'yes' if s['correct'] else ('equivalent' if s.get('equivalent') else 'no')} | "
+            f"{'yes' if s['correct'] else ('equivalent' if s.get('equivalent') else 'no')}"
+            f"{' (truth listed as equally good)' if s.get('missed_listed_as_equally_good') else ''} | "
             f"{', '.join(s['wrong']) or '-'} | "
             f"{_fmt_err({**s['param_errors'], **s.get('equivalent_errors', {})})} | "
             f"{(f'{sec:.0f}' if isinstance(sec, (int, float)) else '-')} |")
@@ -334,7 +368,7 @@ def _update_readme(table: str) -> None:
         return
     head, rest = text.split(README_START, 1)
     _, tail = rest.split(README_END, 1)
-    body = table.split("\n", 2)[2]   # drop the page title
+    body = table.split("\n", 2)[2].replace("\n## ", "\n### ")   # no page title; sub-headings
     README.write_text(f"{head}{README_START}\n{body}{README_END}{tail}")
 
 
