@@ -39,7 +39,6 @@ DEFAULT_OUT = HERE / "out"
 SINGLE_TARGET = (0.015, 0.045)     # wanted noise-free NRMSE change, one effect
 PAIR_TARGET = (0.012, 0.030)       # per effect of a pair
 ACCEPT = (0.010, 0.050)            # what a case must measure
-CATEGORIES = ("none", "one", "two", "recal")
 
 
 @dataclass(frozen=True)
