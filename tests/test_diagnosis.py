@@ -24,10 +24,11 @@ from valve2d.sim.recording import read_recording_set, write_recording
 
 FS = 20000.0
 NOISE_FRAC = 0.003
-PLAN = [  # (name, command, duration): 2 amplitudes x 3 frequencies, one step
-    (f"sine_a{int(100 * a):03d}_f{int(f):03d}", Sine(a * PAPER.full_stroke, f), d)
+PLAN = [  # (name, command, duration, experiment): 2 amplitudes x 3 frequencies, a step, a valve-rig dwell
+    (f"sine_a{int(100 * a):03d}_f{int(f):03d}", Sine(a * PAPER.full_stroke, f), d, "digital")
     for a in (0.1, 0.5) for f, d in ((40.0, 0.12), (120.0, 0.07), (250.0, 0.05))
-] + [("step_a050", Step(0.5 * PAPER.full_stroke, 0.00525), 0.04)]
+] + [("step_a050", Step(0.5 * PAPER.full_stroke, 0.00525), 0.04, "digital"),
+     ("valve_a050_f200", Sine(0.5 * PAPER.full_stroke, 200.0), 0.04, "valve")]
 
 
 def _play(y, half_width):
@@ -46,20 +47,20 @@ def make_campaign(path, effects=(), params=PAPER, dt=None, time_offset=0.0, thet
     time_offset shifts the time stamps (a sub-sample convention difference);
     theta_post(theta_true) post-processes the measured theta (physics outside
     the vocabulary)."""
-    runs = [Run(cmd, dur, params, tuple(effects), dt=dt, label=name) for name, cmd, dur in PLAN]
+    runs = [Run(cmd, dur, params, tuple(effects), experiment=exp, dt=dt, label=name)
+            for name, cmd, dur, exp in PLAN]
     results = simulate_batch(runs)
     rng = np.random.default_rng(seed)
     sigma = {"theta": NOISE_FRAC * PAPER.full_stroke, "x": NOISE_FRAC * PAPER.screw_lead * PAPER.full_stroke}
-    for (name, cmd, dur), res in zip(PLAN, results):
+    for (name, cmd, dur, exp), res in zip(PLAN, results):
         t = np.arange(int(dur * FS) + 1) / FS
         theta = np.interp(t - time_offset, res.t, res.theta)
-        if theta_post is not None:
+        if theta_post is not None and exp == "digital":
             theta = theta_post(theta)
         x = np.interp(t - time_offset, res.t, res.x)
-        cols = {"t": t, "u": cmd(t),
-                "theta": theta + rng.normal(0, sigma["theta"], t.shape),
-                "x": x + rng.normal(0, sigma["x"], t.shape)}
-        write_recording(path / f"{name}.csv", cols, {"experiment": "digital", "params": PAPER.to_dict(),
+        cols = {"t": t, "u": cmd(t)} if exp == "digital" else {"t": t}
+        cols.update(theta=theta + rng.normal(0, sigma["theta"], t.shape), x=x + rng.normal(0, sigma["x"], t.shape))
+        write_recording(path / f"{name}.csv", cols, {"experiment": exp, "params": PAPER.to_dict(),
                                                       "description": "test campaign"})
     return path
 
@@ -179,6 +180,7 @@ def test_describe_and_split(campaigns):
     assert by["sine_a010_f120"].frequency_hz == pytest.approx(120.0, rel=1e-3)
     assert by["sine_a050_f040"].amplitude_frac == pytest.approx(0.5, rel=0.01)
     assert by["step_a050"].kind == "step" and by["step_a050"].amplitude_frac == pytest.approx(0.5, rel=0.01)
+    assert by["valve_a050_f200"].experiment == "valve" and by["valve_a050_f200"].frequency_hz == pytest.approx(200.0)
     fit_idx, held = split(infos)
     assert sorted(fit_idx + held) == list(range(len(recs))) and not set(fit_idx) & set(held)
     for side in (fit_idx, held):   # both amplitudes on both sides of the split

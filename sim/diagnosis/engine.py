@@ -171,7 +171,8 @@ def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, pr
     ev_nom = evaluate(targets, preds, all_idx)
     findings = mismatch_findings(ev_nom, targets)
     features = block_features(targets, ev_nom, preds, all_idx, params)
-    loc, overview = located([f for f in features if f.significant]) if findings else ([], {})
+    flagged = {f["signal"] for f in findings if not f.get("band")}
+    loc, overview = located([f for f in features if f.significant and f.signal in flagged]) if findings else ([], {})
     if any(f.get("band") for f in findings):
         loc = high_band_located(ev_nom, targets) + loc
     timing["nominal_s"] = time.perf_counter() - clock
@@ -208,11 +209,15 @@ def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, pr
             t_stage = time.perf_counter()
             taken = {h.key for c, _ in chosen for h in c.fit.hypotheses}
             remaining = [h for h in hyps if h.key not in taken]
+            if candidates:   # a further effect must have helped on its own in the first screen
+                helped = {s.hypothesis.key for s in candidates[0][1] if s.gain > 0}
+                remaining = [h for h in remaining if h.key in helped or not h.needs_simulation]
             n_refine = (2 if quick else 3) + 4
             _grow(bar, len(fit_idx) * (n_sim * grid_n + 1) + n_refine * len(fit_idx) * (4 if quick else 8)
                   + n_refine * len(held_idx) + n)
+            earlier = {c.fit.hypotheses[-1].key: c.fit.values[-1] for _, _, js in candidates for c in js}
             screened, judged = run_stage(ctx, nominal, prior, remaining, fit_idx, held_idx, quick, stage,
-                                         base_fit, base_held, dt, rng)
+                                         base_fit, base_held, dt, rng, earlier)
             candidates.append((stage, screened, judged))
             accepted = [c for c in judged if c.accepted]
             stage_log.append(time.perf_counter() - t_stage)
@@ -314,8 +319,18 @@ def _evidence(before_all, after_all, targets, features):
         if a is None:
             continue
         gains.append((b.excess.excess_nrmse**2 - a.excess.excess_nrmse**2, key, b, a))
+    for key, b in before_all.hf.items():
+        a = after_all.hf.get(key)
+        if a is not None:
+            gains.append((b.excess_nrmse**2 - a.excess_nrmse**2, ("hf",) + key, b, a))
     gains.sort(key=lambda g: -g[0])
     parts = []
+    for g, key, b, a in [x for x in gains if x[1][0] == "hf"][:2]:
+        if g > 0 and b.excess_nrmse > RECORDING_TOLERANCE:
+            _, i, sig = key
+            parts.append(f"{sig} above {targets[i].band.cutoff_hz:g} Hz on {targets[i].info.label}: power the nominal "
+                         f"model lacks {100 * b.excess_nrmse:.1f} % -> {100 * a.excess_nrmse:.1f} % of the signal RMS")
+    gains = [x for x in gains if x[1][0] != "hf"]
     for g, (i, sig), b, a in gains[:3]:
         if g <= 0:
             continue

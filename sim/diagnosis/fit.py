@@ -43,6 +43,7 @@ from scipy.optimize import least_squares
 from .residuals import Evaluation, evaluate
 
 _BAD_RESIDUAL = 1e3
+_PROFILE_ROUNDS = 5
 
 
 @dataclass
@@ -245,8 +246,8 @@ def _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, ssr0) -> tup
     squares can stop in a numerical dimple next to the smooth optimum. The cost
     is sampled at z + k d, k = -3..3, d = max(sd, 1 % of the value), and a
     parabola a (z - z_0)^2 + c fitted. If it is not convex the span is tripled;
-    if its vertex lies at the edge of the span the samples move there (at most
-    three rounds). The fit then moves to the vertex z_0, and the half-width
+    if its vertex lies at the edge of the span the samples move there and the
+    span doubles (a line search; at most _PROFILE_ROUNDS rounds). The fit then moves to the vertex z_0, and the half-width
     sqrt(2 sigma_J / a) within which the scatter about the parabola (RMS
     sigma_J) can move an optimum is added in quadrature to the statistical
     95 % half-width."""
@@ -258,7 +259,7 @@ def _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, ssr0) -> tup
             continue
         d = max(sd[j], 0.01 if k.log else 0.01 * max(abs(z[j]), 1e-2))
         centre, found = 0.0, False
-        for _ in range(3):
+        for _ in range(_PROFILE_ROUNDS):
             ks = [kk for kk in range(-3, 4) if lo[j] <= z[j] + centre + kk * d <= hi[j]]
             if len(ks) < 4:
                 break
@@ -280,9 +281,10 @@ def _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, ssr0) -> tup
             vertex = -b / (2 * a)
             scatter = float(np.sqrt(np.mean((ys[ok] - np.polyval([a, b, c], xs[ok])) ** 2)))
             lo_x, hi_x = xs[ok].min(), xs[ok].max()
-            if vertex <= lo_x + 0.5 * d or vertex >= hi_x - 0.5 * d:
+            if vertex <= lo_x + 0.5 * d or vertex >= hi_x - 0.5 * d:   # walk on, faster
                 centre = float(np.clip(vertex, lo_x, hi_x))
                 offsets[j], out[j], found = centre, math.sqrt(2.0 * scatter / a), True
+                d *= 2.0
                 continue
             offsets[j], out[j], found = float(vertex), math.sqrt(2.0 * scatter / a), True
             break

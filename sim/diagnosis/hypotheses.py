@@ -15,7 +15,7 @@ null flow gain K_q...), never by a campaign generator:
 | coupling_compliance | k_t | 1e-3 N m/rad..nominal (log) | softer than nominal only (physics.md 6) |
 | clearance_leakage | G_l | 1e-4..10 G_ref (log) | G_ref = K_q h0 / (p_s/2): the leak that moves the null by h0 |
 | supply_pressure | p_s | 0.1..10 p_s (log) | nominal supply |
-| oil_compressibility | bulk_modulus | 1e-4..1 nominal (log) | softer oil (air) than nominal |
+| oil_compressibility | bulk_modulus | 1e-4..1/3 nominal (log) | softer oil (air) than nominal; above a third of the nominal 1.4 GPa the oil column rings near 7 kHz and beyond (centred spool), close to the Nyquist limit of a 20 kHz recording, and the integration step it needs would dominate the budget |
 | spool_friction | F_c | 1e-5..0.9 F_ref (log) | F_ref = A_L p_s / 2, the hydraulic end force |
 | sensor_delay (theta or x) | tau | 0..40 T (linear) | controller period |
 | sensor_gain (theta or x) | k | 0.5..2 (log) | calibration factor |
@@ -62,11 +62,13 @@ class Knob:
         return self.to_z(self.lo), self.to_z(self.hi)
 
     def fd_step(self, z: float) -> float:
-        """Finite-difference step in z: 2 % of the value (log), or of its size (linear)."""
+        """Finite-difference step in z: 5 % of the value (log), or of its size (linear).
+        Wide enough to step over the numerical roughness of a rolled-out cost
+        (fit.py), small against the curvature of any valley worth fitting."""
         if self.log:
-            return 0.02
+            return 0.05
         typical = min(abs(self.to_z(g)) for g in self.grid if g != 0) if any(self.grid) else 1.0
-        return 0.02 * max(abs(z), typical)
+        return 0.05 * max(abs(z), typical)
 
 
 @dataclass(frozen=True)
@@ -150,7 +152,7 @@ def vocabulary(p: ValveParameters, quick: bool = False) -> list[Hypothesis]:
                         nominal=p.p_s),
                    "the rig's supply pressure differs from nominal"),
         Hypothesis("oil_compressibility", "effect", "oil_compressibility",
-                   Knob("bulk_modulus", 1e-4 * p.bulk_modulus, p.bulk_modulus, True, "Pa",
+                   Knob("bulk_modulus", 1e-4 * p.bulk_modulus, p.bulk_modulus / 3, True, "Pa",
                         _geom(p.bulk_modulus / 300, p.bulk_modulus / 3, n), nominal=p.bulk_modulus),
                    "compressible oil in the controlled chamber", rugged=True),
         Hypothesis("spool_friction", "effect", "spool_friction",

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .describe import harmonics, steady_window
+from .residuals import predicted_on_grid
 
 _REGION_HALF_WIDTH_DEG = 30.0
 _STEP_TRANSIENT_S = 0.015
@@ -118,7 +119,7 @@ def block_features(targets, ev, preds, indices, params) -> list[BlockFeatures]:
         info = tg.info
         t, r = tg.t, b.residual
         pred = pred_of[i]
-        sim = np.interp(t - ev.shift, pred.t, getattr(pred, sig))
+        sim = predicted_on_grid(tg, pred, sig, ev.shift)
         bf = BlockFeatures(
             i, sig, info.label, info.kind, info.experiment, info.amplitude_frac, info.frequency_hz,
             b.excess.nrmse, b.excess.excess_nrmse, b.excess.noise_nrmse,
@@ -172,7 +173,7 @@ def block_features(targets, ev, preds, indices, params) -> list[BlockFeatures]:
             bf.transient_share = float(np.sum(r[early] ** 2) / (np.sum(r**2) + 1e-300))
             bf.transient_time = float(np.mean(early))
         if info.experiment == "digital":
-            theta = np.interp(t - ev.shift, pred.t, pred.theta_true)
+            theta = predicted_on_grid(tg, pred, "theta_true", ev.shift)
             for name, P in pitches.items():
                 if np.ptp(theta) >= 2 * P:
                     main, control = _periodicity(theta, r, P)
@@ -320,7 +321,8 @@ def _entry(sig, kind, members, share) -> dict:
     else:
         where = ", ".join(sorted({b.label for b in members}))
     worst = max(members, key=lambda b: b.excess_nrmse)
-    parts.append(f"{where} carry {100 * share:.0f} % of the {sig} residual "
+    verb = "carry" if kind == "sine" or len(members) > 1 else "carries"
+    parts.append(f"{where} {verb} {100 * share:.0f} % of the {sig} residual "
                  f"(up to {_pct(worst.nrmse)} NRMSE, noise {_pct(worst.noise_nrmse)})")
     if region not in ("whole cycle", "whole record"):
         if kind == "sine":

@@ -86,7 +86,8 @@ def split_effects(effects) -> tuple[tuple[Effect, ...], dict]:
 def timestep(spec: Spec, target: float, sample_rate_hz: float) -> float:
     """`target` when the valve is stable and accurate with it, else the largest
     1/(k fs) that is (model.stability_limit; with oil_compressibility also
-    omega_oil*dt <= 0.5 at the smallest chamber, as the campaign generator does)."""
+    omega_oil*dt <= 0.5 at the smallest chamber, as the campaign generator does,
+    relaxed to 1.5 (still inside the stability limit 2) for the coarse screen)."""
     setup = physics_setup(spec.params, spec.effects, "digital")
     limit, _ = stability_limit(setup)
     p = setup.params
@@ -94,7 +95,8 @@ def timestep(spec: Spec, target: float, sample_rate_hz: float) -> float:
         travel = 1.2 * p.screw_lead * p.full_stroke
         depth = max(p.L_V - travel, 0.1 * p.L_V)
         omega_oil = math.sqrt(p.bulk_modulus * p.end_area / (depth * p.m_s))
-        limit = min(limit, 0.5 / omega_oil / 0.9)
+        omega_dt = 1.5 if target >= SCREEN_TIMESTEP_S else 0.5
+        limit = min(limit, omega_dt / omega_oil / 0.9)
     dt = min(target, p.T / 2)
     if dt < 0.9 * limit:
         return dt

@@ -15,7 +15,7 @@ import numpy as np
 
 from .describe import harmonics, steady_window
 from .noise import MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE, Z_SIGNIFICANT
-from .residuals import SIGNALS
+from .residuals import SIGNALS, predicted_on_grid
 
 _UNITS = {"theta": ("deg", 180.0 / math.pi), "x": ("um", 1e6)}
 
@@ -42,7 +42,7 @@ def _worst(outcome, n=3):
 
 
 def _signal_on_grid(tg, pred, sig, shift):
-    return np.interp(tg.t - shift, pred.t, getattr(pred, sig))
+    return predicted_on_grid(tg, pred, sig, shift)
 
 
 def plot_traces(outcome, path: Path) -> None:

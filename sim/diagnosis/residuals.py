@@ -163,6 +163,17 @@ class Evaluation:
         return float(math.sqrt(np.mean(np.square(v)))) if v else math.nan
 
 
+def shift_for(target: Target, shift: float) -> float:
+    """The common shift as it applies to one recording: none on the valve rig,
+    where the input is the recorded theta, stamped like x."""
+    return shift if target.info.experiment == "digital" else 0.0
+
+
+def predicted_on_grid(target: Target, pred, sig: str, shift: float) -> np.ndarray:
+    """A predicted signal read on the recording's grid at t - shift."""
+    return np.interp(target.t - shift_for(target, shift), pred.t, getattr(pred, sig))
+
+
 def _raw(target: Target, pred, sig: str, shift: float) -> np.ndarray:
     y = getattr(pred, sig)
     return target.recorded[sig] - np.interp(target.t - shift, pred.t, y)
@@ -173,7 +184,8 @@ def _filtered(targets, preds, indices, shifts) -> dict:
     out = {}
     for i, pred in zip(indices, preds):
         tg = targets[i]
-        rows = [_raw(tg, pred, sig, s) for sig in tg.signals for s in shifts]
+        own = [shift_for(tg, s) for s in shifts]
+        rows = [_raw(tg, pred, sig, s) for sig in tg.signals for s in own]
         f = tg.band.apply(np.vstack(rows))
         for k, sig in enumerate(tg.signals):
             out[i, sig] = f[k * len(shifts):(k + 1) * len(shifts)]

@@ -219,11 +219,13 @@ class Selection:
 
 
 def run_stage(ctx, base, prior, hyps, fit_idx, held_idx, quick, stage, base_fit_score, base_held_score,
-              dt, rng, fit_shift=None):
+              dt, rng, earlier=None):
     """Screen, refine and judge the hypotheses on top of `prior` [(Hypothesis, value)]."""
     screened, _ = screen(ctx, base, prior, hyps, fit_idx, quick)
     n_refine = 2 if quick else 3
-    sims = [s for s in screened if s.hypothesis.needs_simulation and s.gain > 0]
+    # a screening gain below half the acceptance penalty cannot become an accepted
+    # explanation: not worth a least-squares fit
+    sims = [s for s in screened if s.hypothesis.needs_simulation and s.gain > 0.5 * PENALTY_PER_PARAMETER]
     top_gain = sims[0].gain if sims else 0.0
     sim_first = [s for s in sims if s.gain >= REFINE_SHARE * top_gain][:n_refine]
     cheap = [s for s in screened if not s.hypothesis.needs_simulation]
@@ -239,7 +241,10 @@ def run_stage(ctx, base, prior, hyps, fit_idx, held_idx, quick, stage, base_fit_
         if s.best_score >= s.baseline:       # nothing on the grid improved the fit split
             continue
         hyps_joint = prior_h + [s.hypothesis]
-        res = fit(ctx, base, hyps_joint, _starts(s, prior_v, rng), fit_idx, dt, max_nfev=nfev)
+        starts = _starts(s, prior_v, rng)
+        if earlier and s.hypothesis.key in earlier:      # its own fit of an earlier stage
+            starts.append(prior_v + [earlier[s.hypothesis.key]])
+        res = fit(ctx, base, hyps_joint, starts, fit_idx, dt, max_nfev=nfev)
         held_ev = evaluate_values(ctx, base, hyps_joint, [list(res.values)], held_idx, dt,
                                   shift=res.evaluation.shift)[0]
         judged.append(Candidate(res, held_ev.score, base_held_score, base_fit_score, screened=s,

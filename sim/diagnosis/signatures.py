@@ -21,6 +21,8 @@ import math
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from .residuals import predicted_on_grid
+
 MIN_SHARE = 0.5
 
 
@@ -52,7 +54,7 @@ def signatures(targets, ev, preds, indices, sig: str, min_frequency: float | Non
         if s != sig:
             continue
         tg = targets[i]
-        y = np.interp(tg.t - ev.shift, pred_of[i].t, getattr(pred_of[i], sig))
+        y = predicted_on_grid(tg, pred_of[i], sig, ev.shift)
         items.append((tg, y, b.residual))
     if not items:
         return []
