@@ -245,15 +245,22 @@ def run_diagnosis(valve2d: Path, case_dir: Path, timeout: float, reuse: bool) ->
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
         facts["returncode"] = proc.returncode
-        facts["stderr_tail"] = proc.stderr[-2000:]
+        facts["stderr_tail"] = _tail(proc.stderr)
     except subprocess.TimeoutExpired as exc:
         facts["returncode"] = "timeout"
-        facts["stderr_tail"] = ((exc.stderr or b"")[-2000:]).decode(errors="replace") \
-            if isinstance(exc.stderr, bytes) else str(exc.stderr or "")[-2000:]
+        err = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else exc.stderr
+        facts["stderr_tail"] = _tail(err)
     facts["seconds"] = time.monotonic() - t0
     (out / "run.json").write_text(json.dumps(facts, indent=2) + "\n")
     diag = _load(json_path) if facts["returncode"] == 0 else None
     return diag, facts
+
+
+def _tail(text: str, limit: int = 2000) -> str:
+    """The end of stderr without progress-bar redraws."""
+    lines = [ln for ln in str(text or "").replace("\r", "\n").splitlines()
+             if ln.strip() and not ("%|" in ln and "run/s" in ln)]
+    return "\n".join(lines)[-limit:]
 
 
 def _load(path: Path):
