@@ -94,7 +94,7 @@ def stability_limit(setup: PhysicsSetup) -> tuple[float, str]:
         "coupling torsion": math.sqrt(p.k_t * (1.0 / j_r + 1.0 / p.J_s)),
     }
     if n["oil_compressible"] > 0.5:
-        modes["oil column (hydraulic natural frequency)"] = hydraulic_natural_frequency(p)
+        modes["oil column at the smallest chamber"] = _stiffest_oil_column(p)
     name, omega = max(modes.items(), key=lambda kv: kv[1])
     limit, which = 2.0 / omega, name
     tau_v = valve_time_constant(p)
@@ -106,10 +106,18 @@ def stability_limit(setup: PhysicsSetup) -> tuple[float, str]:
 _OIL_COLUMN_ACCURACY = 0.2   # omega_h * dt when oil_compressibility is on and dt is not given
 
 
-def hydraulic_natural_frequency(p: ValveParameters) -> float:
-    """omega_h = sqrt(bulk_modulus A_L^2 / (V_0 m_s)) [rad/s]: the oil column in the
-    left chamber against the spool mass (paper: 1e4..1e5 Hz)."""
-    return math.sqrt(p.bulk_modulus * p.end_area**2 / (p.chamber_volume * p.m_s))
+def hydraulic_natural_frequency(p: ValveParameters, x: float = 0.0) -> float:
+    """omega_h = sqrt(bulk_modulus A_L^2 / (V m_s)) [rad/s] with V = A_L (L_V + x): the oil
+    column in the left chamber against the spool mass (paper: 1e4..1e5 Hz at the null)."""
+    volume = p.end_area * (p.L_V + x)
+    return math.sqrt(p.bulk_modulus * p.end_area**2 / (volume * p.m_s))
+
+
+def _stiffest_oil_column(p: ValveParameters) -> float:
+    """omega_h where the chamber is smallest: the spool at the negative end of its stroke
+    (x = -R tan(beta) N_0 dtheta, the chamber 0.23 of V_0 for the default set)."""
+    x_end = -min(p.screw_lead * p.full_stroke, 0.9 * p.L_V)
+    return hydraulic_natural_frequency(p, x_end)
 
 
 def default_timestep(setup: PhysicsSetup) -> float:
@@ -119,7 +127,7 @@ def default_timestep(setup: PhysicsSetup) -> float:
     x error exceeds the effect itself)."""
     dt = DEFAULT_TIMESTEP_S
     if setup.numerics["oil_compressible"] > 0.5:
-        wanted = _OIL_COLUMN_ACCURACY / hydraulic_natural_frequency(setup.params)
+        wanted = _OIL_COLUMN_ACCURACY / _stiffest_oil_column(setup.params)
         if wanted < dt:
             dt = setup.params.T / math.ceil(setup.params.T / wanted)
     return dt
