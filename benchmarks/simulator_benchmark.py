@@ -30,7 +30,7 @@ from valve2d.sim.parameters import PAPER
 from valve2d.sim.simulate import Run, _controls, simulate, simulate_batch
 
 HERE = Path(__file__).resolve().parent
-USERDATA = mujoco.mjtState.mjSTATE_USERDATA.value
+from valve2d.sim.simulate import _CONTROL_SPEC as CONTROL_SPEC  # ctrl + userdata, as simulate() does
 
 
 def best_of(fn, repeats=7):
@@ -56,13 +56,14 @@ def step_cost(n_steps=40000):
     ctrl, _ = _controls(run, setup, n_steps, m.opt.timestep)
     d = mujoco.MjData(m)
     init = initial_state(m)[None]
-    full = best_of(lambda: mujoco.rollout.rollout(m, d, init, ctrl[None], control_spec=USERDATA)) / n_steps
+    control = np.hstack([np.zeros((n_steps, m.nu)), ctrl])[None]
+    full = best_of(lambda: mujoco.rollout.rollout(m, d, init, control, control_spec=CONTROL_SPEC)) / n_steps
     mb = bare_model()
     mb.opt.timestep = m.opt.timestep
     db = mujoco.MjData(mb)
     ib = np.zeros((1, mujoco.mj_stateSize(mb, mujoco.mjtState.mjSTATE_FULLPHYSICS)))
     bare = best_of(lambda: mujoco.rollout.rollout(mb, db, ib, np.zeros((1, n_steps, 4)),
-                                                  control_spec=USERDATA)) / n_steps
+                                                  control_spec=CONTROL_SPEC)) / n_steps
     return full, bare
 
 

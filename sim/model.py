@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from dataclasses import dataclass
 from importlib import resources
 
@@ -32,6 +33,23 @@ def model_path(name: str = "scene.xml") -> str:
 def _base_model(name: str) -> mujoco.MjModel:
     library()  # registers the valve2d.valve plugin
     return mujoco.MjModel.from_xml_path(model_path(name))
+
+
+_scratch = threading.local()
+
+
+def scratch_data(m: mujoco.MjModel, count: int = 1) -> list[mujoco.MjData]:
+    """`count` reusable MjData of this thread for models of m's size signature (every
+    parameter set of the valve shares it): allocating an MjData costs more than a
+    short run."""
+    key = (m.nq, m.nv, m.nu, m.na, m.nuserdata, m.npluginstate, m.ngeom)
+    pool = getattr(_scratch, "pool", None)
+    if pool is None:
+        pool = _scratch.pool = {}
+    datas = pool.setdefault(key, [])
+    while len(datas) < count:
+        datas.append(mujoco.MjData(m))
+    return datas[:count]
 
 
 @dataclass(frozen=True)
@@ -169,7 +187,7 @@ def build_model(params: ValveParameters, effects: tuple[Effect, ...] = (),
         m.numeric(f"valve2d/{name}").data[0] = value
     # recompute the model's derived constants from the new inertias (measured: without
     # this MuJoCo 4.0.1 keeps the compiled J_r in the mass matrix)
-    mujoco.mj_setConst(m, mujoco.MjData(m))
+    mujoco.mj_setConst(m, scratch_data(m)[0])
     return m, setup
 
 
@@ -192,7 +210,8 @@ def state_offsets(m: mujoco.MjModel) -> dict[str, int]:
 
 
 def initial_state(m: mujoco.MjModel) -> np.ndarray:
-    d = mujoco.MjData(m)
+    """The valve at rest at the null (FULLPHYSICS state after mj_resetData)."""
+    d = scratch_data(m)[0]
     mujoco.mj_resetData(m, d)
     size = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     state = np.empty(size)

@@ -23,10 +23,13 @@ from valve2d.controllers.microstepping import RateLimitedMicrostepper
 from .effects import Effect
 from .errors import NumericalInstability, Valve2dError
 from .measurement import measured
-from .model import build_model, initial_state, plugin_state_layout, state_offsets
+from .model import build_model, initial_state, plugin_state_layout, scratch_data, state_offsets
 from .parameters import PAPER, ValveParameters
 
-_USERDATA = mujoco.mjtState.mjSTATE_USERDATA.value
+# Each step the rollout writes ctrl (zeros: the plugin's implicit-damping slopes are
+# rewritten from the state every step, so no value leaks from one run into the next)
+# and the userdata inputs of the plugin (the controller's drive schedule).
+_CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL.value | mujoco.mjtState.mjSTATE_USERDATA.value
 _MAX_SPOOL_TRAVEL_M = 0.05   # a spool "moving" 5 cm means the integration blew up
 
 
@@ -110,11 +113,12 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -
     layout = plugin_state_layout()
     for n_steps, members in groups.items():
         models = [prepared[i][1] for i in members]
-        datas = [mujoco.MjData(models[0]) for _ in range(min(nthread, len(members)))]
+        datas = scratch_data(models[0], min(nthread, len(members)))
         init = np.stack([initial_state(mj) for mj in models])
-        control = np.stack([prepared[i][3] for i in members])
+        nu = models[0].nu
+        control = np.stack([np.hstack([np.zeros((n_steps, nu)), prepared[i][3]]) for i in members])
         with mujoco.rollout.Rollout(nthread=len(datas) if len(datas) > 1 else 0) as pool:
-            state, _ = pool.rollout(models, datas, init, control, control_spec=_USERDATA)
+            state, _ = pool.rollout(models, datas, init, control, control_spec=_CONTROL_SPEC)
         off = state_offsets(models[0])
         for k, i in enumerate(members):
             results[i] = _result(prepared[i], init[k], state[k], off, layout)
