@@ -126,6 +126,25 @@ def test_unexplained_backlash_outside_the_vocabulary(outcomes):
     assert sug["theta"]["parameters"]["half_width"] == pytest.approx(1.5e-3, rel=0.1)
 
 
+def test_nominal_belief_from_sidecar_effects_and_params_file(tmp_path):
+    """What the sidecars (or --params) state is the nominal model: a campaign whose
+    sidecars name its effect, or whose wrong J_g is corrected by --params, agrees."""
+    eff = [Effect("rotary_friction", {"T_f": 0.008})]
+    d = make_campaign(tmp_path / "with_effect", effects=eff, seed=4)
+    for side in d.glob("*.json"):
+        data = json.loads(side.read_text())
+        data["effects"] = [e.to_dict() for e in eff]
+        side.write_text(json.dumps(data))
+    res = diagnose(d, quick=True, progress=False).result
+    assert res["verdict"] == "no_mismatch"
+    assert res["nominal"]["effects"] == [{"effect": "rotary_friction", "params": {"T_f": 0.008}}]
+    d2 = make_campaign(tmp_path / "heavier_rotor", params=PAPER.replace(J_g=1.8e-6), seed=5)
+    pfile = tmp_path / "rig.toml"
+    pfile.write_text("J_g = 1.8e-6\n")
+    res = diagnose(d2, params_file=pfile, quick=True, progress=False).result
+    assert res["verdict"] == "no_mismatch" and res["nominal"]["params_from"] == str(pfile)
+
+
 # ------------------------------------------------------------------ contract
 def test_cli_json_and_report_contract(campaigns, tmp_path, capsys):
     out_json, out_md = tmp_path / "d.json", tmp_path / "d.md"

@@ -21,7 +21,6 @@ import math
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -202,7 +201,7 @@ def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, pr
         nom_held = evaluate_values(ctx, nominal, [], [[]], held_idx, dt, shift=nom_fit.shift)[0]
         rng = np.random.default_rng(seed)
         base_fit, base_held = nom_fit.score, nom_held.score
-        before_all, before_held = ev_nom, nom_held
+        before_all, before_held, before_features = ev_nom, nom_held, features
         prior = []
         stage_log = []
         for stage in range(MAX_EFFECTS):
@@ -228,6 +227,7 @@ def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, pr
             stage_preds = replayer.predict([best.fit.spec], all_idx, dt)[0]
             stage_all = evaluate(targets, stage_preds, all_idx)
             chosen.append((best, {"alternatives": alts, "before_all": before_all, "after_all": stage_all,
+                                  "before_features": before_features,
                                   "before_held": before_held, "stage": stage}))
             final, final_preds, final_eval = best.fit.spec, stage_preds, stage_all
             if not mismatch_findings(stage_all, targets):
@@ -235,6 +235,7 @@ def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, pr
             prior = list(zip(best.fit.hypotheses, best.fit.values))
             base_fit, base_held = best.fit.score, best.heldout_score
             before_all, before_held = stage_all, best.heldout_eval
+            before_features = block_features(targets, stage_all, stage_preds, all_idx, params)
         timing["stages_s"] = [round(v, 2) for v in stage_log]
         _verdict(result, chosen, nom_held, final_eval, targets, features, infos, candidates, recs)
         result["split"] = {"fit": [recs[i].name for i in fit_idx], "heldout": [recs[i].name for i in held_idx]}
@@ -414,7 +415,7 @@ def _verdict(result, chosen, nom_held, final_eval, targets, features, infos, can
         entry = {
             "params": params, "interval95": interval, "identifiable": ident,
             "interval95_statistical": stat,
-            "evidence": _evidence(info["before_all"], info["after_all"], targets, features),
+            "evidence": _evidence(info["before_all"], info["after_all"], targets, info["before_features"]),
             "fit": {"nrmse_before": _r(info["before_all"].combined_nrmse()),
                     "nrmse_after": _r(info["after_all"].combined_nrmse()),
                     "heldout_nrmse_before": _r(info["before_held"].combined_nrmse()),
@@ -427,9 +428,10 @@ def _verdict(result, chosen, nom_held, final_eval, targets, features, infos, can
         }
         if info["alternatives"]:
             entry["equally_good"] = [
-                {"hypothesis": a.key, "params": {h.knob.name: _r(v) for h, v in
-                                                 zip(a.fit.hypotheses[-1:], a.fit.values[-1:])},
-                 "heldout_score": _r(a.heldout_score)} for a in info["alternatives"]]
+                {"hypothesis": a.key, "params": {h.knob.name: _r(v) for h, v in zip(a.fit.hypotheses, a.fit.values)},
+                 "heldout_score": _r(a.heldout_score),
+                 "note": "all values refitted under this alternative: the chosen entry's values are "
+                         "conditional on the chosen combination"} for a in info["alternatives"]]
         if new.kind == "recalibration":
             entry = {"parameter": new.name, "nominal": _r(new.knob.nominal), **entry}
             recal_entries.append(entry)

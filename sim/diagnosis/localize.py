@@ -351,6 +351,18 @@ def _entry(sig, kind, members, share) -> dict:
             "summary": "; ".join(parts)}
 
 
+def _trend(pairs, what) -> str:
+    """' (falls with stroke)' when the ends differ by more than a factor 2."""
+    if len(pairs) < 2:
+        return ""
+    first, last = pairs[0][1], pairs[-1][1]
+    if first > 2 * last:
+        return f" (largest at small {what}, falls as it grows)"
+    if last > 2 * first:
+        return f" (grows with {what})"
+    return ""
+
+
 def _overview(sig, blocks) -> str:
     sines = [b for b in blocks if b.kind == "sine"]
     words = []
@@ -359,16 +371,16 @@ def _overview(sig, blocks) -> str:
         for b in sines:
             lv = _level(list(levels), b.amplitude_frac)
             levels.setdefault(lv if lv is not None else b.amplitude_frac, []).append(b)
-        amp_txt = ", ".join(f"{_pct(float(np.median([b.excess_nrmse for b in bs])))} at "
-                            f"{100 * lv:.0f} %" for lv, bs in sorted(levels.items()))
-        words.append(f"excess NRMSE of the dwells by stroke: {amp_txt}")
+        by_amp = [(lv, float(np.median([b.excess_nrmse for b in bs]))) for lv, bs in sorted(levels.items())]
+        amp_txt = ", ".join(f"{_pct(v)} at {100 * lv:.0f} %" for lv, v in by_amp)
+        words.append(f"excess NRMSE of the dwells by stroke: {amp_txt}{_trend(by_amp, 'stroke')}")
         freqs = {}
         for b in sines:
             freqs.setdefault(b.frequency_hz, []).append(b)
         if len(freqs) > 1:
-            f_txt = ", ".join(f"{_pct(float(np.median([b.excess_nrmse for b in bs])))} at {f:g} Hz"
-                              for f, bs in sorted(freqs.items()))
-            words.append(f"by frequency: {f_txt}")
+            by_f = [(f, float(np.median([b.excess_nrmse for b in bs]))) for f, bs in sorted(freqs.items())]
+            f_txt = ", ".join(f"{_pct(v)} at {f:g} Hz" for f, v in by_f)
+            words.append(f"by frequency: {f_txt}{_trend(by_f, 'frequency')}")
     others = [b for b in blocks if b.kind != "sine"]
     for b in others:
         words.append(f"{b.label}: {_pct(b.excess_nrmse)}")

@@ -27,9 +27,8 @@ still real).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-import numpy as np
 
 from .fit import FitResult, build_spec, evaluate_values, fit
 from .replay import SCREEN_TIMESTEP_S
@@ -207,15 +206,6 @@ def _starts(s: Screened, prior_v: list, rng) -> list[list[float]]:
         zs = [knob.to_z(v) for v, _ in s.grid]
         starts.append(prior_v + [knob.from_z(float(rng.uniform(min(zs), max(zs))))])
     return starts
-
-
-@dataclass
-class Selection:
-    stages: list = field(default_factory=list)     # per stage: list of Candidates (judged)
-    screens: list = field(default_factory=list)    # per stage: list of Screened
-    chosen: list = field(default_factory=list)     # accepted Candidates, in order
-    final: Candidate | None = None
-    alternatives: list = field(default_factory=list)
 
 
 def run_stage(ctx, base, prior, hyps, fit_idx, held_idx, quick, stage, base_fit_score, base_held_score,
