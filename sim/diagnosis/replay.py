@@ -31,7 +31,7 @@ from ..simulate import Run, simulate_batch
 SENSOR_EFFECTS = ("sensor_delay", "sensor_gain")
 SCREEN_TIMESTEP_S = 50e-6       # coarse screening step: 0.4 % NRMSE vs 10 us at 300 Hz (measured)
 _DURATION_QUANTUM_S = 0.005     # runs of equal step count share one rollout batch
-_CACHE_ENTRIES = 160
+_CACHE_ENTRIES = 120
 
 
 @dataclass(frozen=True)

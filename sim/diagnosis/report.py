@@ -421,7 +421,7 @@ def _hypothesis_lines(outcome):
                  "held-out recordings. Its signature is described in section 2; nothing else is claimed.\n")
         sug = res.get("suggestion", {})
         if sug.get("by_signal"):
-            L.append(f"*Data-driven suggestion ({sug['note']}):*\n")
+            L.append(f"*Suggestion* ({sug['note']}):\n")
             for sig, s in sug["by_signal"].items():
                 L.append(f"- {sig}: {s['signature']} removes {100 * s['share']:.0f} % of the residual energy; {s['detail']}")
             L.append("")
