@@ -23,7 +23,7 @@ from .parameters import ValveParameters
 
 
 def bridge_params(p: ValveParameters, leakage: float = 0.0) -> BridgeParams:
-    return BridgeParams(p.R, p.r_d, p.beta, p.h0, p.C_d, p.rho, p.p_s, leakage)
+    return BridgeParams(p.R, p.r_d, p.beta, p.h0, p.C_d, p.rho, p.p_s, leakage, math.cos(p.beta))
 
 
 def crescent_area(h, r_d: float):

@@ -185,6 +185,8 @@ def build_model(params: ValveParameters, effects: tuple[Effect, ...] = (),
     m.tendon_damping[coupling] = 0.5 * p.c_t   # trapezoidal, as above
     for name, value in setup.numerics.items():
         m.numeric(f"valve2d/{name}").data[0] = value
+    # the implicit-friction helper actuator (group 3) is only needed with rotary_friction
+    m.opt.disableactuator = 0 if setup.numerics["T_f"] > 0 else (1 << 3)
     # recompute the model's derived constants from the new inertias (measured: without
     # this MuJoCo 4.0.1 keeps the compiled J_r in the mass matrix)
     mujoco.mj_setConst(m, scratch_data(m)[0])

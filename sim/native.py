@@ -39,7 +39,8 @@ def library() -> ctypes.CDLL:
 
 
 class BridgeParams(ctypes.Structure):
-    _fields_ = [(n, ctypes.c_double) for n in ("R", "r_d", "beta", "h0", "C_d", "rho", "p_s", "G_l")]
+    _fields_ = [(n, ctypes.c_double) for n in ("R", "r_d", "beta", "h0", "C_d", "rho", "p_s", "G_l",
+                                               "cos_beta")]
 
 
 def _declare(lib: ctypes.CDLL) -> None:
@@ -52,6 +53,7 @@ def _declare(lib: ctypes.CDLL) -> None:
         "v2d_chamber_net_inflow": (d, [p(BridgeParams), d, d, p(d)]),
         "v2d_chamber_pressure": (d, [p(BridgeParams), d, d, d, p(d)]),
         "v2d_chamber_flow_gain": (d, [p(BridgeParams), d, d]),
+        "v2d_bridge_operating_point": (d, [p(BridgeParams), d, d, d, p(d), p(d)]),
         "v2d_chamber_pressure_step": (d, [p(BridgeParams), d, d, d, d, d, d]),
         "v2d_stepper_torque": (d, [d, ctypes.c_int, d, d, d]),
         "v2d_coulomb": (d, [d, d, d, p(d)]),

@@ -105,12 +105,11 @@
     <plugin name="bridge" joint="spool_slide" plugin="valve2d.valve" instance="valve"/>
     <plugin name="spool_torque" joint="spool_rotation" plugin="valve2d.valve"
             instance="valve"/>
-    <!-- numerics only: the plugin writes the exact local velocity slope of the
-         bridge and friction laws into these ctrls so implicitfast treats the
-         stiff part implicitly; the plugin adds slope*qvel back. -->
-    <general name="bridge_damping" joint="spool_slide" gaintype="affine" gainprm="0 0 -1"
-             ctrllimited="false"/>
+    <!-- numerics only: the plugin writes the exact local velocity slope of the spool's
+         regularised Coulomb friction into this ctrl so implicitfast treats it
+         implicitly; the plugin adds slope*qvel back. Group 3 is disabled (skipped)
+         while rotary_friction is off. -->
     <general name="spool_rotation_damping" joint="spool_rotation" gaintype="affine"
-             gainprm="0 0 -1" ctrllimited="false"/>
+             gainprm="0 0 -1" ctrllimited="false" group="3"/>
   </actuator>
 </mujoco>

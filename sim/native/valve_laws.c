@@ -21,7 +21,7 @@ double v2d_crescent_chord(double h, double r_d) {
 
 void v2d_opening_heights(const v2d_bridge_params* p, double e,
                          double* h_a, double* h_b) {
-  double de = e * cos(p->beta);
+  double de = e * p->cos_beta;
   *h_a = clip(p->h0 + de, 0.0, 2.0 * p->r_d);
   *h_b = clip(p->h0 - de, 0.0, 2.0 * p->r_d);
 }
@@ -62,7 +62,7 @@ double v2d_chamber_flow_gain(const v2d_bridge_params* p, double e, double p_c) {
   double ca = v2d_crescent_chord(h_a, p->r_d), cb = v2d_crescent_chord(h_b, p->r_d);
   double qa = v2d_orifice_flow(p->C_d, ca, p->p_s - p_c, p->rho);
   double qb = v2d_orifice_flow(p->C_d, cb, p_c, p->rho);
-  return cos(p->beta) * (qa + qb);
+  return p->cos_beta * (qa + qb);
 }
 
 /* Safeguarded Newton for a strictly decreasing scalar function f(p) = 0. */
@@ -158,6 +158,35 @@ static int leak_free_pressure(const v2d_bridge_params* p, double a_a,
   if (y < 0.0) return 0;
   *pc = ps + y * y;
   return 1;
+}
+
+double v2d_bridge_operating_point(const v2d_bridge_params* p, double e,
+                                  double spool_velocity, double p_guess,
+                                  double* flow_pressure_coef, double* flow_gain) {
+  if (p->G_l > 0.0) {
+    double kc, pc = v2d_chamber_pressure(p, e, spool_velocity, p_guess, &kc);
+    *flow_pressure_coef = kc;
+    *flow_gain = v2d_chamber_flow_gain(p, e, pc);
+    return pc;
+  }
+  double r = p->r_d, de = e * p->cos_beta;
+  double h_a = clip(p->h0 + de, 0.0, 2.0 * r), h_b = clip(p->h0 - de, 0.0, 2.0 * r);
+  double s_a = 2.0 * r * h_a - h_a * h_a, s_b = 2.0 * r * h_b - h_b * h_b;
+  double q_a = sqrt(s_a > 0.0 ? s_a : 0.0), q_b = sqrt(s_b > 0.0 ? s_b : 0.0);
+  double a_a = r * r * acos(clip(1.0 - h_a / r, -1.0, 1.0)) - (r - h_a) * q_a;
+  double a_b = r * r * acos(clip(1.0 - h_b / r, -1.0, 1.0)) - (r - h_b) * q_b;
+  double area_l = M_PI * p->R * p->R, pc;
+  if (!leak_free_pressure(p, a_a, a_b, area_l * spool_velocity, &pc)) {
+    double kc;
+    pc = v2d_chamber_pressure(p, e, spool_velocity, p_guess, &kc);
+  }
+  double k = p->C_d * sqrt(2.0 / p->rho);
+  double ra = sqrt(fabs(p->p_s - pc)), rb = sqrt(fabs(pc));
+  /* orifice slopes C_d A / sqrt(2 rho |dp|), evaluated at |dp| >= 1 Pa */
+  *flow_pressure_coef = 0.5 * k * (a_a / (ra > 1.0 ? ra : 1.0) + a_b / (rb > 1.0 ? rb : 1.0));
+  /* chords 2 q: d(Q_A - Q_B)/de = cos(beta) k (chord_A sgn sqrt|p_s - p| + chord_B sgn sqrt|p|) */
+  *flow_gain = p->cos_beta * k * (2.0 * q_a * (pc <= p->p_s ? ra : -ra) + 2.0 * q_b * (pc >= 0.0 ? rb : -rb));
+  return pc;
 }
 
 double v2d_chamber_pressure(const v2d_bridge_params* p, double e,

@@ -24,6 +24,7 @@ typedef struct {
   double rho;          /* oil density [kg/m^3] */
   double p_s;          /* supply pressure [Pa] */
   double G_l;          /* laminar clearance leakage chamber->tank [m^3/(s Pa)] */
+  double cos_beta;     /* cos(beta), cached by the caller */
 } v2d_bridge_params;
 
 /* Crescent (circular-segment) area of a hole of radius r_d overlapped to
@@ -57,6 +58,14 @@ double v2d_chamber_net_inflow(const v2d_bridge_params* p, double e, double p_c,
  *                                         + chord(h_B) sgn(p_c) sqrt(2|p_c|/rho)]
  * (at the null: K_q cos(beta) of physics.md section 3, paper Eq. 2). */
 double v2d_chamber_flow_gain(const v2d_bridge_params* p, double e, double p_c);
+
+/* The bridge's operating point in one pass (the plugin's inner loop): the
+ * incompressible chamber pressure p_c for error e and spool velocity v (as
+ * v2d_chamber_pressure), K_c = -d(net inflow)/dp_c and the flow gain
+ * K_x = d(Q_A - Q_B)/de at that p_c, sharing the square roots. */
+double v2d_bridge_operating_point(const v2d_bridge_params* p, double e,
+                                  double spool_velocity, double p_guess,
+                                  double* flow_pressure_coef, double* flow_gain);
 
 /* Chamber pressure of the incompressible bridge: the root p_c of
  *   A_L x' = Q_A(p_c) - Q_B(p_c) - G_l p_c        (continuity, physics.md 3)

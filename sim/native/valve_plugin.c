@@ -18,15 +18,24 @@
  * plugin reads them every step, so a model's parameters can be changed
  * without recompiling.
  *
- * Numerics (not physics): the bridge's hydraulic damping A_L^2/K_c (~1e4..1e5
- * N s/m on a 30 g spool) and the regularised Coulomb frictions are stiff in
- * velocity. Their exact local velocity slope is written each step into the
- * ctrl of a native affine-gain "damping" actuator (force = -ctrl * qvel) whose
- * velocity derivative MuJoCo's implicitfast integrator includes. MuJoCo has
- * already evaluated that native force with the ctrl found on entry (measured:
- * native actuators are computed before plugin ones), so the plugin adds that
- * same entry value times qvel back: the total force is exactly the physical
- * one, and the implicit matrix uses the slope at the current state.
+ * Numerics (not physics):
+ * - The bridge's hydraulic damping A_L^2/K_c (~2e4 N s/m on a 30 g spool: a
+ *   2 us time constant) is stiff. The plugin solves the slide's implicit step
+ *   itself (slide_residual: backward Euler for that fast mode, implicit
+ *   midpoint for the valve's slow first-order mode, the full nonlinear
+ *   crescent areas and load-dependent chamber pressure kept) and applies the
+ *   force that makes MuJoCo's update land on that velocity. Measured: an
+ *   implicit damping linearised at the old velocity overshoots 5x on a large
+ *   imposed step (one hole shut, p_c at p_s, slope ~0).
+ * - The spool's regularised Coulomb friction (rotary_friction) is stiff in
+ *   velocity on a hinge coupled to the rotor: its exact local slope is written
+ *   each step into the ctrl of a native affine-gain "damping" actuator (force =
+ *   -ctrl * qvel) whose velocity derivative MuJoCo's implicitfast integrator
+ *   includes. MuJoCo has already evaluated that native force with the ctrl
+ *   found on entry (measured: native actuators are computed before plugin
+ *   ones), so the plugin adds that same entry value times qvel back: the total
+ *   torque is exactly the physical one, the implicit matrix uses the slope at
+ *   the current state.
  *
  * The rotor and spool viscous dampings B_r, B_s and the coupling's c_t are not
  * stiff; they are integrated by the trapezoidal rule (second order): the
@@ -71,7 +80,7 @@ static const char* kParamNames[NPARAM] = {
 
 typedef struct {
   int param_adr[NPARAM];
-  int act_stepper, act_bridge, act_spool, act_bridge_damping, act_spool_damping;
+  int act_stepper, act_bridge, act_spool, act_spool_damping;
   int dof_rotor, dof_spool, dof_slide;   /* qvel addresses */
   int qpos_rotor, qpos_spool, qpos_slide;
   int coupling;                          /* tendon id of the elastic coupling */
@@ -103,13 +112,12 @@ static int valve_init(const mjModel* m, mjData* d, int instance) {
   v->act_stepper = find_actuator(m, "stepper");
   v->act_bridge = find_actuator(m, "bridge");
   v->act_spool = find_actuator(m, "spool_torque");
-  v->act_bridge_damping = find_actuator(m, "bridge_damping");
   v->act_spool_damping = find_actuator(m, "spool_rotation_damping");
   int j_rotor = mj_name2id(m, mjOBJ_JOINT, "rotor");
   int j_spool = mj_name2id(m, mjOBJ_JOINT, "spool_rotation");
   int j_slide = mj_name2id(m, mjOBJ_JOINT, "spool_slide");
   if (v->act_stepper < 0 || v->act_bridge < 0 || v->act_spool < 0 ||
-      v->act_bridge_damping < 0 || v->act_spool_damping < 0 || j_rotor < 0 ||
+      v->act_spool_damping < 0 || j_rotor < 0 ||
       j_spool < 0 || j_slide < 0 || m->nuserdata < 4) {
     mju_warning("valve2d.valve: model lacks the valve's joints/actuators");
     free(v);
@@ -156,6 +164,7 @@ static v2d_bridge_params bridge_params(const mjModel* m,
   p.rho = param(m, v, P_rho);
   p.p_s = param(m, v, P_p_s);
   p.G_l = param(m, v, P_G_l);
+  p.cos_beta = cos(p.beta);
   return p;
 }
 
@@ -197,15 +206,16 @@ static double spool_angle_mid(const mjModel* m, const valve_instance* v,
 typedef struct {
   const v2d_bridge_params* bp;
   double lead, theta_mid, x0, v0, mass, h, f_spring, b_x, F_c;
-  double p_c, k_c, s_fric;   /* outputs at the last evaluation */
+  double p_c, k_c, s_fric;   /* p_c: guess in; outputs at the last evaluation */
+  int compressible;          /* oil_compressibility: p_c is a state, held fixed */
 } slide_step;
 
 static double slide_residual(const void* vctx, double v1, double* dgdv) {
   slide_step* c = (slide_step*)vctx;
   double area_l = M_PI * c->bp->R * c->bp->R;
   double e = c->lead * c->theta_mid - (c->x0 + 0.5 * c->h * v1);
-  double k_c;
-  double p = v2d_chamber_pressure(c->bp, e, v1, c->p_c, &k_c);
+  double k_c = INFINITY, k_x = 0.0, p = c->p_c;
+  if (!c->compressible) p = v2d_bridge_operating_point(c->bp, e, v1, c->p_c, &k_c, &k_x);
   double s_fric = 0.0, f_fric = 0.0;
   if (c->F_c != 0.0) f_fric = v2d_coulomb(c->F_c, v1, 1e-4, &s_fric);
   c->p_c = p;
@@ -214,7 +224,6 @@ static double slide_residual(const void* vctx, double v1, double* dgdv) {
   double force = area_l * p - 0.5 * area_l * c->bp->p_s + c->f_spring -
                  c->b_x * v1 + f_fric;
   /* exact slope d/dv1 of (force - inertia): dp/dv1 = -(A_L + K_x h/2)/K_c */
-  double k_x = v2d_chamber_flow_gain(c->bp, e, p);
   *dgdv = -(c->mass / c->h + c->b_x + area_l * (area_l + 0.5 * c->h * k_x) / k_c + s_fric);
   return force - c->mass * (v1 - c->v0) / c->h;
 }
@@ -269,37 +278,23 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
   double b_x = m->dof_damping[v->dof_slide];      /* physical b_x, implicit */
   double f_spring = -m->jnt_stiffness[v->jnt_slide] *
                     (x0 - m->qpos_spring[v->qpos_slide]);
-  double slope_used = d->ctrl[v->act_bridge_damping];
   double F_c = param(m, v, P_F_c);
-  double v1, slope_new, p_c;
-  if (param(m, v, P_oil_compressible) > 0.5) {
-    /* p_c is a state (advanced in valve_advance); only friction is stiff */
-    p_c = st[ST_CHAMBER_PRESSURE];
-    double s_fric = 0.0, f_fric = 0.0;
-    if (F_c != 0.0) f_fric = v2d_coulomb(F_c, v0, 1e-4, &s_fric);
-    slope_new = s_fric;
-    double force = area_l * p_c - area_r * bp.p_s + f_fric;
-    d->actuator_force[v->act_bridge] = force + slope_used * v0;
-    v1 = v0;  /* unused */
-  } else {
-    slide_step c = {&bp, lead, spool_angle_mid(m, v, d), x0, v0, mass, h,
-                    f_spring, b_x, F_c, st[ST_CHAMBER_PRESSURE], 0.0, 0.0};
-    /* guess: the last step's velocity change carried on; the tolerance
-     * 1e-9 m/s moves x by 2.5e-14 m a step, far below anything measurable */
-    double guess = v0 + st[ST_SLIDE_DV];
-    if (!isfinite(guess)) guess = v0;
-    v1 = v2d_solve_decreasing(slide_residual, &c, guess, 0.01, 1e-9);  /* c: outputs at v1 */
-    st[ST_SLIDE_DV] = v1 - v0;
-    p_c = c.p_c;
-    slope_new = area_l * area_l / c.k_c + c.s_fric;
-    /* the force that makes MuJoCo's implicit update land exactly on v1:
-     * (mass + h (slope_new + b_x)) (v1 - v0) = h (F - slope_used v0 + f_spring - b_x v0) */
-    d->actuator_force[v->act_bridge] =
-        (v1 - v0) * (mass + h * (slope_new + b_x)) / h + slope_used * v0 -
-        f_spring + b_x * v0;
-    st[ST_CHAMBER_PRESSURE] = p_c;
-  }
-  d->ctrl[v->act_bridge_damping] = slope_new;
+  int compressible = param(m, v, P_oil_compressible) > 0.5;
+  slide_step c = {&bp, lead, spool_angle_mid(m, v, d), x0, v0, mass, h,
+                  f_spring, b_x, F_c, st[ST_CHAMBER_PRESSURE], 0.0, 0.0,
+                  compressible};
+  /* guess: the last step's velocity change carried on; the tolerance
+   * 1e-9 m/s moves x by 2.5e-14 m a step, far below anything measurable */
+  double guess = v0 + st[ST_SLIDE_DV];
+  if (!isfinite(guess)) guess = v0;
+  double v1 = v2d_solve_decreasing(slide_residual, &c, guess, 0.01, 1e-9);
+  st[ST_SLIDE_DV] = v1 - v0;
+  double p_c = c.p_c;                      /* c holds the outputs at v1 */
+  if (!compressible) st[ST_CHAMBER_PRESSURE] = p_c;
+  /* the force that makes MuJoCo's update land exactly on v1:
+   * (mass + h b_x) (v1 - v0) = h (F + f_spring - b_x v0) */
+  d->actuator_force[v->act_bridge] =
+      (v1 - v0) * (mass + h * b_x) / h - f_spring + b_x * v0;
   st[ST_BRIDGE_FORCE] = area_l * p_c - area_r * bp.p_s;
 
   if (!isfinite(d->actuator_force[v->act_bridge]) ||
