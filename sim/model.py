@@ -151,10 +151,31 @@ def default_timestep(setup: PhysicsSetup) -> float:
     return dt
 
 
+_BUILT: dict = {}
+_BUILT_MAX = 64
+
+
 def build_model(params: ValveParameters, effects: tuple[Effect, ...] = (),
                 experiment: str = "digital", dt: float | None = None,
                 scene: bool = False) -> tuple[mujoco.MjModel, PhysicsSetup]:
-    """Compile the valve and apply `params` and `effects` to the compiled model."""
+    """Compile the valve and apply `params` and `effects` to the compiled model.
+
+    The last few models are kept (the same valve is usually simulated many times);
+    callers must not modify the returned model.
+    """
+    key = (params, tuple((e.name, tuple(sorted(e.params.items()))) for e in effects),
+           experiment, dt, scene)
+    hit = _BUILT.get(key)
+    if hit is not None:
+        return hit
+    built = _build_model(params, effects, experiment, dt, scene)
+    if len(_BUILT) >= _BUILT_MAX:
+        _BUILT.pop(next(iter(_BUILT)))
+    _BUILT[key] = built
+    return built
+
+
+def _build_model(params, effects, experiment, dt, scene):
     setup = physics_setup(params, effects, experiment)
     p = setup.params
     dt = default_timestep(setup) if dt is None else float(dt)

@@ -219,7 +219,8 @@ class _ValveScene:
 
     def __init__(self, result, width: int, height: int, camera: str | None):
         run = result.run
-        self.model, _ = build_model(run.params, run.effects, run.experiment, dt=run.dt, scene=True)
+        model, _ = build_model(run.params, run.effects, run.experiment, dt=run.dt, scene=True)
+        self.model = model.__copy__()           # its visual options are changed below
         m = self.model
         m.vis.global_.offwidth = max(m.vis.global_.offwidth, width)
         m.vis.global_.offheight = max(m.vis.global_.offheight, height)
