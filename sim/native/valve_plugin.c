@@ -283,11 +283,12 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
   slide_step c = {&bp, lead, spool_angle_mid(m, v, d), x0, v0, mass, h,
                   f_spring, b_x, F_c, st[ST_CHAMBER_PRESSURE], 0.0, 0.0,
                   compressible};
-  /* guess: the last step's velocity change carried on; the tolerance
-   * 1e-9 m/s moves x by 2.5e-14 m a step, far below anything measurable */
+  /* guess: the last step's velocity change carried on; Newton converges
+   * quadratically, so stopping when a step is below 1e-7 m/s leaves an error
+   * far below that (x moves 2.5e-12 m a step at most: nothing measurable) */
   double guess = v0 + st[ST_SLIDE_DV];
   if (!isfinite(guess)) guess = v0;
-  double v1 = v2d_solve_decreasing(slide_residual, &c, guess, 0.01, 1e-9);
+  double v1 = v2d_solve_decreasing(slide_residual, &c, guess, 0.01, 1e-7);
   st[ST_SLIDE_DV] = v1 - v0;
   double p_c = c.p_c;                      /* c holds the outputs at v1 */
   if (!compressible) st[ST_CHAMBER_PRESSURE] = p_c;
