@@ -36,7 +36,7 @@ import numpy as np
 from .commands import Chirp, Sine, Step
 from .effects import Effect, effects_from_list
 from .errors import NumericalInstability, Valve2dError
-from .model import DEFAULT_TIMESTEP_S, physics_setup, stability_limit
+from .model import DEFAULT_TIMESTEP_S, physics_setup, stability_limit, stiffest_oil_column
 from .parameters import PAPER, ValveParameters
 from .recording import write_recording
 from .simulate import Run, SimulationResult, simulate_batch
@@ -115,16 +115,13 @@ def stable_timestep(params: ValveParameters, effects=(), sample_rate_hz: float =
     With `oil_compressibility` the oil column is a spring of stiffness
     bulk_modulus*A_L^2/V, stiffest when the controlled chamber is smallest,
     V = A_L*(L_V - x_max), x_max = R*tan(beta)*N_0*dtheta (times 1.2 for
-    overshoot). `model.stability_limit` takes V_0 (x = 0); at full stroke the
-    chamber of the default valve shrinks to ~0.2 V_0 and the 25 us step blows up.
-    The step is chosen so that omega_oil*dt <= 0.5 (accuracy, not only stability)."""
+    overshoot; model.stiffest_oil_column). The step is chosen so that
+    omega_oil*dt <= 0.5 (accuracy, not only stability)."""
     setup = physics_setup(params, tuple(effects), "digital")
     limit, _ = stability_limit(setup)
     p = setup.params
     if setup.numerics["oil_compressible"] > 0.5:
-        travel = 1.2 * p.screw_lead * p.full_stroke
-        depth = max(p.L_V - travel, 0.1 * p.L_V)
-        omega_oil = math.sqrt(p.bulk_modulus * p.end_area / (depth * p.m_s))
+        omega_oil = stiffest_oil_column(p, overshoot=1.2)
         limit = min(limit, 0.5 / omega_oil / 0.9)
     dt = min(DEFAULT_TIMESTEP_S, p.T / 2)
     if dt < 0.9 * limit:

@@ -112,7 +112,7 @@ def stability_limit(setup: PhysicsSetup) -> tuple[float, str]:
         "coupling torsion": math.sqrt(p.k_t * (1.0 / j_r + 1.0 / p.J_s)),
     }
     if n["oil_compressible"] > 0.5:
-        modes["oil column at the smallest chamber"] = _stiffest_oil_column(p)
+        modes["oil column at the smallest chamber"] = stiffest_oil_column(p)
     name, omega = max(modes.items(), key=lambda kv: kv[1])
     limit, which = 2.0 / omega, name
     tau_v = valve_time_constant(p)
@@ -131,10 +131,11 @@ def hydraulic_natural_frequency(p: ValveParameters, x: float = 0.0) -> float:
     return math.sqrt(p.bulk_modulus * p.end_area**2 / (volume * p.m_s))
 
 
-def _stiffest_oil_column(p: ValveParameters) -> float:
-    """omega_h where the chamber is smallest: the spool at the negative end of its stroke
-    (x = -R tan(beta) N_0 dtheta, the chamber 0.23 of V_0 for the default set)."""
-    x_end = -min(p.screw_lead * p.full_stroke, 0.9 * p.L_V)
+def stiffest_oil_column(p: ValveParameters, overshoot: float = 1.0) -> float:
+    """omega_h where the chamber is smallest: the spool at the negative end of its stroke,
+    x = -overshoot R tan(beta) N_0 dtheta (the chamber 0.23 of V_0 for the default set),
+    the chamber never taken below 0.1 V_0."""
+    x_end = -min(overshoot * p.screw_lead * p.full_stroke, 0.9 * p.L_V)
     return hydraulic_natural_frequency(p, x_end)
 
 
@@ -145,7 +146,7 @@ def default_timestep(setup: PhysicsSetup) -> float:
     x error exceeds the effect itself)."""
     dt = DEFAULT_TIMESTEP_S
     if setup.numerics["oil_compressible"] > 0.5:
-        wanted = _OIL_COLUMN_ACCURACY / _stiffest_oil_column(setup.params)
+        wanted = _OIL_COLUMN_ACCURACY / stiffest_oil_column(setup.params)
         if wanted < dt:
             dt = setup.params.T / math.ceil(setup.params.T / wanted)
     return dt

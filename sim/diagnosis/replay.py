@@ -24,7 +24,7 @@ from ..commands import Sampled
 from ..effects import Effect
 from ..errors import NumericalInstability, Valve2dError
 from ..measurement import measured
-from ..model import DEFAULT_TIMESTEP_S, physics_setup, stability_limit
+from ..model import DEFAULT_TIMESTEP_S, physics_setup, stability_limit, stiffest_oil_column
 from ..parameters import ValveParameters
 from ..simulate import Run, simulate_batch
 
@@ -92,9 +92,7 @@ def timestep(spec: Spec, target: float, sample_rate_hz: float) -> float:
     limit, _ = stability_limit(setup)
     p = setup.params
     if setup.numerics["oil_compressible"] > 0.5:
-        travel = 1.2 * p.screw_lead * p.full_stroke
-        depth = max(p.L_V - travel, 0.1 * p.L_V)
-        omega_oil = math.sqrt(p.bulk_modulus * p.end_area / (depth * p.m_s))
+        omega_oil = stiffest_oil_column(p, overshoot=1.2)
         omega_dt = 1.5 if target >= SCREEN_TIMESTEP_S else 0.5
         limit = min(limit, omega_dt / omega_oil / 0.9)
     dt = min(target, p.T / 2)
