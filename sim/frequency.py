@@ -621,18 +621,23 @@ def format_table(rows: list[dict]) -> str:
 # ---------------------------------------------------------------------------
 # CLI: valve2d bode
 # ---------------------------------------------------------------------------
-def parse_amplitudes(text: str) -> list[float]:
+def parse_number_list(text: str, option: str, empty: str) -> list[float]:
+    """'a,b,c' -> [a, b, c] for a CLI option; `empty` says what an empty list means."""
     items = [s.strip() for s in str(text).split(",") if s.strip()]
     if not items:
-        raise Valve2dError("--amplitudes: empty sweep, give e.g. 0.1,0.25,0.5,1")
+        raise Valve2dError(f"{option}: {empty}")
     out = []
     for s in items:
         try:
-            value = float(s)
+            out.append(float(s))
         except ValueError:
-            raise Valve2dError(f"--amplitudes: '{s}' is not a number") from None
-        out.append(check_amplitude(value, "--amplitudes: amplitude"))
+            raise Valve2dError(f"{option}: '{s}' is not a number") from None
     return out
+
+
+def parse_amplitudes(text: str) -> list[float]:
+    return [check_amplitude(value, "--amplitudes: amplitude")
+            for value in parse_number_list(text, "--amplitudes", "empty sweep, give e.g. 0.1,0.25,0.5,1")]
 
 
 def parse_frequencies(text: str, params: ValveParameters) -> np.ndarray:

@@ -51,10 +51,11 @@ import numpy as np
 from .commands import Sine, check_amplitude, check_frequency
 from .effects import Effect
 from .errors import Valve2dError
-from .frequency import _ladder, prepare_output_dir
+from .frequency import _ladder, parse_number_list, prepare_output_dir
 from .model import DEFAULT_TIMESTEP_S
 from .parameters import PAPER, ValveParameters
 from .simulate import Run, simulate_batch
+from .theory import slew_limit, stepper_damping_ratio, stepper_natural_frequency
 
 DEFAULT_AMPLITUDES = (0.10, 0.25, 0.40, 0.55, 0.70, 0.85, 1.00)
 DEFAULT_RATE_FACTORS = (1.0, 2.0, 4.0, 8.0)
@@ -90,9 +91,7 @@ def eq13_constant(version: str = "corrected") -> float:
 
 def _stepper(p: ValveParameters) -> tuple[float, float]:
     """(w_m, xi_m) of Eq. 8-9 (rigid coupling, electrical damping in B_r)."""
-    w_m = math.sqrt(p.T_m * p.Z / p.J_g)
-    xi_m = (p.B_r + p.B_s) / (2.0 * math.sqrt(p.J_g * p.T_m * p.Z))
-    return w_m, xi_m
+    return stepper_natural_frequency(p), stepper_damping_ratio(p)
 
 
 def eq23_rate_bound(p: ValveParameters, version: str = "corrected") -> float:
@@ -126,11 +125,6 @@ def eq21_critical_amplitude(p: ValveParameters, rate_limit: float, frequency_hz,
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(q >= 1.0, np.inf, lag_limit / np.sqrt(np.maximum(1.0 - q * q, 1e-300)))
 
-
-def slew_limit(p: ValveParameters) -> float:
-    """T_m / (B_r + B_s) [rad/s]: the fastest steady slew the rotor follows."""
-    damping = p.B_r + p.B_s
-    return math.inf if damping == 0 else p.T_m / damping
 
 
 # ---------------------------------------------------------------------------
@@ -409,19 +403,6 @@ def plot_map(result: StepLossMap, path: str | Path) -> Path:
 # ---------------------------------------------------------------------------
 # CLI: valve2d steploss
 # ---------------------------------------------------------------------------
-def _parse_list(text: str, what: str) -> list[float]:
-    items = [s.strip() for s in str(text).split(",") if s.strip()]
-    if not items:
-        raise Valve2dError(f"--{what}: empty list")
-    out = []
-    for s in items:
-        try:
-            out.append(float(s))
-        except ValueError:
-            raise Valve2dError(f"--{what}: '{s}' is not a number") from None
-    return out
-
-
 def configure_parser(p) -> None:
     from .simulate_cli import add_valve_arguments
 
@@ -441,8 +422,9 @@ def run(args) -> int:
     from .simulate_cli import valve_from_args
 
     params, effects = valve_from_args(args)
-    amps = [check_amplitude(a, "--amplitudes: amplitude") for a in _parse_list(args.amplitudes, "amplitudes")]
-    factors = _parse_list(args.rate_factors, "rate-factors")
+    amps = [check_amplitude(a, "--amplitudes: amplitude")
+            for a in parse_number_list(args.amplitudes, "--amplitudes", "empty list")]
+    factors = parse_number_list(args.rate_factors, "--rate-factors", "empty list")
     for k in factors:
         if not (math.isfinite(k) and k > 0):
             raise Valve2dError(f"--rate-factors: {k:g} must be a positive number")
