@@ -1,4 +1,4 @@
-"""Rate-limited microstepping with PWM between adjacent steps (physics.md section 4).
+"""Rate-limited microstepping with PWM between adjacent steps (docs/physics.md section 4).
 
 At t_k = k T the controller reads u(t_k) and moves its internal command by at
 most theta_v, clipped to the stroke:

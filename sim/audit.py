@@ -718,7 +718,7 @@ def _bandwidth_rows(figs: dict, out: Path, fast: bool, sims: dict, slips_tabulat
     rows.append(Claim(
         "hydraulic_natural_frequency", "hydraulic natural frequency 1e4 .. 1e5 Hz", "section 2",
         "1e4 .. 1e5 Hz", f"{f_h:.3g} Hz", "holds" if lo <= f_h <= hi else "wrong",
-        "sqrt(B A_L^2 / (V_0 m_s)) / (2 pi) with the assumed bulk modulus and spool mass (physics.md 5)",
+        "sqrt(B A_L^2 / (V_0 m_s)) / (2 pi) with the assumed bulk modulus and spool mass (docs/physics.md 5)",
         {"f_h_hz": f_h}))
     # rate-limit ceiling
     ceiling = theory.rate_limit_ceiling_deg_hz(p)
@@ -1002,7 +1002,7 @@ def _write_markdown(path: Path, claims, figs, runtime: float, fast: bool) -> Non
         f"sampled=True)`); it moves the corrected 25 % bandwidth from "
         f"{theory.predicted_bandwidth(PAPER, 0.25)[0]:.1f} Hz to "
         f"{theory.predicted_bandwidth(PAPER, 0.25, sampled=True)[0]:.1f} Hz.",
-        "* The simulation's bridge, stepper and controller follow physics.md; agreement of its valve step with "
+        "* The simulation's bridge, stepper and controller follow docs/physics.md; agreement of its valve step with "
         "the first-principles tau_v checks the linearisation, not the real valve.",
         "",
         f"Computed in {runtime:.1f} s{' (fast mode: coarser simulated searches)' if fast else ''}.",

@@ -1,13 +1,13 @@
 """Synthetic test campaigns: what a test rig would record on one valve.
 
-A campaign is the recording set of `recordings.md`: sine dwells at four
+A campaign is the recording set of `docs/recordings.md`: sine dwells at four
 amplitudes (10, 25, 50, 100 % of the full stroke N_0*dtheta) and three
 frequencies (20, 80, 200 Hz), one step and one chirp, 14 recordings on the
 `digital` experiment. Each is a CSV (t, u, theta, x) sampled at 20 kHz plus a
 sidecar that carries only what a rig engineer would write down: the experiment,
 the NOMINAL parameters (the belief about the valve) and a neutral description.
 
-The truth behind the recordings (the hidden effects of physics.md section 6
+The truth behind the recordings (the hidden effects of docs/physics.md section 6
 and/or nominal parameters that are simply wrong on the "real" valve) is never
 written into the recording directory: `generate_campaign` writes it to a file
 the caller names, which must lie outside the set.
@@ -22,7 +22,7 @@ deviation of `noise_frac` of the signal's full scale:
 believes it tests).
 
 How concealed a truth is, is measured on the noise-free signals by the NRMSE of
-`recordings.md`: per signal, RMS(truth - nominal) / RMS(truth) over the whole set.
+`docs/recordings.md`: per signal, RMS(truth - nominal) / RMS(truth) over the whole set.
 """
 from __future__ import annotations
 
@@ -159,7 +159,7 @@ def resample(result: SimulationResult, sample_rate_hz: float) -> dict[str, np.nd
 
 
 def set_nrmse(recorded: list[dict], simulated: list[dict]) -> dict[str, float]:
-    """NRMSE of recordings.md per signal over a whole set:
+    """NRMSE of docs/recordings.md per signal over a whole set:
     RMS(recorded - simulated) / RMS(recorded), all recordings concatenated."""
     out = {}
     for sig in SIGNALS:
@@ -377,7 +377,7 @@ def generate_campaign(out_dir, effects=(), recalibration: dict | None = None,
     return paths
 
 
-# The README's demo: Coulomb friction on the spool rotation (physics.md 6) of
+# The README's demo: Coulomb friction on the spool rotation (docs/physics.md 6) of
 # 10 mN m, 5.6 % of the holding torque T_m. Noise-free it changes theta by 2.7 %
 # NRMSE over the set: 3.8 % at 10 % stroke and 20 Hz, 1.3 % at full stroke.
 DEMO_EFFECTS = (Effect("rotary_friction", {"T_f": 0.010}),)

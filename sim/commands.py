@@ -1,6 +1,6 @@
 """Command signals u(t) for the controller (desired spool angle, rad).
 
-Amplitudes are given as fractions of the full stroke N_0*dtheta (physics.md 5).
+Amplitudes are given as fractions of the full stroke N_0*dtheta (docs/physics.md 5).
 Each command is a callable on time arrays.
 """
 from __future__ import annotations

@@ -28,7 +28,7 @@ Continuous limiter (the paper's analysis), output y(t), y' = clip(..., -S, S):
   period later: 2 sin(theta_a) = pi / lambda, i.e. 4 (lambda^2 - 1) = pi^2.
 
 The paper (section 4) puts the onset at lambda = 1.614 with gain 0.701 there;
-the exact values are 1.862 and, at 1.614, 0.786 (physics.md section 5).
+the exact values are 1.862 and, at 1.614, 0.786 (docs/physics.md section 5).
 
 The discrete (per-sample) limiter is the controller itself
 (`RateLimitedMicrostepper`): it samples u(t_k), steps by at most theta_v and
@@ -206,7 +206,7 @@ def discrete_rate_limiter_df(amplitude: float, frequency_hz: float, T: float, th
                              mode: str = "smooth", dtheta: float | None = None,
                              periods: int | None = None, transient_periods: int = 3) -> complex:
     """Describing function of the sampled rate limiter with its hold, as the
-    controller realises it (physics.md section 4).
+    controller realises it (docs/physics.md section 4).
 
     The command u = A sin(2 pi f t) is sampled at t_k = k T; the controller's
     `rate_limited_command` steps by at most theta_v; the field is held over each

@@ -1,4 +1,4 @@
-"""The vocabulary of effects the nominal model leaves out (physics.md section 6).
+"""The vocabulary of effects the nominal model leaves out (docs/physics.md section 6).
 
 Each effect is off in the nominal model and switched on by name with its
 parameters. The laws themselves live in the C plugin (valve_laws.c) or, for the

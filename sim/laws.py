@@ -2,7 +2,7 @@
 
 These are thin wrappers over the C functions in `native/valve_laws.c`: the
 MuJoCo plugin and the Python side evaluate one implementation of each law.
-Equations (physics.md sections 2-3):
+Equations (docs/physics.md sections 2-3):
 
     e   = R tan(beta) theta - x                               servo-screw error
     h_A = clip(h0 + e cos(beta), 0, 2 r_d),  h_B = clip(h0 - e cos(beta), 0, 2 r_d)
@@ -88,7 +88,7 @@ def null_flow_gain(p: ValveParameters) -> float:
 
 
 def valve_time_constant(p: ValveParameters) -> float:
-    """First-principles tau_v = A_L / (K_q cos(beta)) (physics.md section 3; paper
+    """First-principles tau_v = A_L / (K_q cos(beta)) (docs/physics.md section 3; paper
     Eq. 1-2 with its radicand misprint corrected)."""
     return p.end_area / (null_flow_gain(p) * math.cos(p.beta))
 

@@ -1,5 +1,5 @@
 """What the rig's sensors report: the sensor_delay and sensor_gain effects
-(physics.md section 6). A measured signal is the true one delayed by tau and
+(docs/physics.md section 6). A measured signal is the true one delayed by tau and
 scaled by k:  y_meas(t) = k * y_true(t - tau)  (y_true held at its initial value
 before t = 0)."""
 from __future__ import annotations

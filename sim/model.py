@@ -58,7 +58,7 @@ class PhysicsSetup:
     after the effects that change a nominal parameter, and the plugin extras."""
 
     params: ValveParameters          # effective (supply_pressure, coupling_compliance applied)
-    numerics: dict[str, float]       # plugin numerics by physics.md name
+    numerics: dict[str, float]       # plugin numerics by docs/physics.md name
     sensor: dict[str, float]         # tau_x, tau_theta, k_x, k_theta
 
 

@@ -1,4 +1,4 @@
-"""Nominal parameters of the 2D digital servo valve (physics.md section 5).
+"""Nominal parameters of the 2D digital servo valve (docs/physics.md section 5).
 
 One frozen dataclass, `ValveParameters`, holds the model of record; the named
 sets `paper` (default) and `paper-as-printed` are built from it. Files and
@@ -20,7 +20,7 @@ _DEG = math.pi / 180.0
 
 @dataclass(frozen=True)
 class ValveParameters:
-    """The valve's nominal parameters (names of physics.md section 5)."""
+    """The valve's nominal parameters (names of docs/physics.md section 5)."""
 
     # pilot stage (Tables 1-2)
     R: float = 6.0e-3                 # spool land radius [m]
@@ -38,7 +38,7 @@ class ValveParameters:
     J_g: float = 1.5e-6               # rotor + spool inertia [kg m^2] (Table 4 misprint 1.5e-5)
     T: float = 0.5e-3                 # controller sample period [s]
     theta_v: float = 0.9 * _DEG       # max command increment per sample [rad]
-    # assumptions (physics.md section 5)
+    # assumptions (docs/physics.md section 5)
     C_d: float = 0.61                 # discharge coefficient
     rho: float = 870.0                # oil density [kg/m^3]
     mu: float = 0.028                 # oil viscosity [Pa s]
@@ -187,7 +187,7 @@ def parameter_set(name: str) -> ValveParameters:
 
 
 def load_parameter_file(path: str | Path, base: ValveParameters = PAPER) -> ValveParameters:
-    """Parameters from a TOML or JSON file of physics.md names (a `params` table is
+    """Parameters from a TOML or JSON file of docs/physics.md names (a `params` table is
     also accepted); names it does not give keep their value in `base`."""
     path = Path(path)
     try:

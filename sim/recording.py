@@ -1,5 +1,5 @@
 """Recordings: CSV files (t, u, theta, x; SI) with an optional JSON sidecar of the
-same stem (recordings.md). Reading validates everything a user can get wrong and
+same stem (docs/recordings.md). Reading validates everything a user can get wrong and
 says what, where, and in which unit, in one line."""
 from __future__ import annotations
 

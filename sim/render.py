@@ -10,7 +10,7 @@ the picture is magnified and slowed down, and every frame says by how much:
   motion is scaled so that the largest excursion is about 3 mm on screen, and
   the rotation by the same factor. The sleeve's groove is drawn at its true
   lead R*tan(beta), so equal scales keep the holes riding on the groove exactly
-  as the servo screw x_ref = R*tan(beta)*theta (physics.md section 1) makes them;
+  as the servo screw x_ref = R*tan(beta)*theta (docs/physics.md section 1) makes them;
   the factor is lowered if the shown rotation would pass 40 deg.
 - slow motion: the valve moves at 50-300 Hz. Valve time is dilated so that
   the fastest motion of the run gets about 12 frames per period.

@@ -15,12 +15,12 @@ from .simulate import Run, report_slips, simulate
 def add_valve_arguments(p) -> None:
     """Options shared by every command that builds a valve: parameters and effects."""
     p.add_argument("--param-set", default="paper", choices=list(PARAMETER_SETS),
-                   help="named parameter set (physics.md section 5); default: paper")
-    p.add_argument("--params", metavar="FILE", help="TOML or JSON file of physics.md parameter names")
+                   help="named parameter set (docs/physics.md section 5); default: paper")
+    p.add_argument("--params", metavar="FILE", help="TOML or JSON file of docs/physics.md parameter names")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override one parameter (SI units, angles in rad); repeatable")
     p.add_argument("--effect", action="append", default=[], metavar="NAME:PARAM=VALUE,...",
-                   help="switch on an effect of physics.md section 6; repeatable")
+                   help="switch on an effect of docs/physics.md section 6; repeatable")
     p.add_argument("--dt", type=float, default=None, help="integration timestep [s] (default 25e-6)")
     p.add_argument("--mode", default="pwm", choices=["pwm", "smooth"], help="controller mode")
 

@@ -3,7 +3,7 @@
 Sine dwells u = A sin(2 pi f t) of the nonlinear simulation over amplitude x
 frequency, repeated with the controller's rate limit theta_v/T scaled by
 `rate_factors` (theta_v multiplied, T kept). A dwell "slips" when the
-simulation counts a lost tooth (|Z (theta_m - theta_r)| crossing pi, physics.md
+simulation counts a lost tooth (|Z (theta_m - theta_r)| crossing pi, docs/physics.md
 section 2) anywhere in the run, start-up included: the sine starts at full
 slope, as a rig's would. Slips after the start-up (after one period and at
 least 10 ms) are counted apart as `steady_slips`: those recur every cycle.
@@ -36,7 +36,7 @@ the frequency-dependent version, drawn as a curve on the map:
     A0 / sqrt(tau^2 w^2 + 1) * (w/w_m)^2 / sqrt((1 - (w/w_m)^2)^2 + 4 xi_m^2 (w/w_m)^2) < pi / Z
 
 A third, independent limit is the rotor's synchronous slew rate T_m/(B_r + B_s)
-(physics.md section 2): a command ramping faster than that cannot be followed.
+(docs/physics.md section 2): a command ramping faster than that cannot be followed.
 """
 from __future__ import annotations
 

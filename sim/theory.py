@@ -21,7 +21,7 @@ Two versions:
   it is negative it is read as ``2 r_d h0 - h0^2 + delta^2``. K_lambda from
   Eq. 3, the constant 8 K_lambda, Eq. 13's 3.88, and J_g as the parameters give it.
 * ``corrected``: tau_v from first principles (`laws.valve_time_constant`,
-  physics.md section 3: 4 C_d instead of 8 K_lambda C_d, no delta), and the
+  docs/physics.md section 3: 4 C_d instead of 8 K_lambda C_d, no delta), and the
   rate limiter as its exact describing function (`describing_function`):
   continuous (``corrected``) or per sample with the controller's hold
   (``corrected-discrete``) instead of the first-order lag.
@@ -280,7 +280,7 @@ def rate_limit_ceiling_deg_hz(p: ValveParameters) -> float:
 def parameter_for_bandwidth(p: ValveParameters, amplitude_frac: float, target_hz: float, name: str,
                             version: str = "corrected", span: float = 30.0, points: int = 24,
                             **kwargs) -> float:
-    """The value of one parameter (a physics.md name, or "tau_v") at which the
+    """The value of one parameter (a docs/physics.md name, or "tau_v") at which the
     predicted f_-3dB equals `target_hz`, all else held; searched over
     [value/span, value*span] (log grid, then bisection). NaN if no value there
     reaches it. For "tau_v" the corrected versions' valve time constant is

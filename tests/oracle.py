@@ -1,6 +1,6 @@
-"""An independent reference solution of the valve (physics.md sections 2-4, 6).
+"""An independent reference solution of the valve (docs/physics.md sections 2-4, 6).
 
-Written from physics.md alone, for the tests: it imports nothing of
+Written from docs/physics.md alone, for the tests: it imports nothing of
 valve2d.sim.laws, the C plugin or the controller. It re-derives
 
 * the rate limiter and the PWM between adjacent steps (section 4), giving the
@@ -34,12 +34,12 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-_FRICTION_SPEED_RAD_S = 0.01   # rotary_friction regularisation (physics.md 6)
-_FRICTION_SPEED_M_S = 1e-4     # spool_friction regularisation (physics.md 6)
+_FRICTION_SPEED_RAD_S = 0.01   # rotary_friction regularisation (docs/physics.md 6)
+_FRICTION_SPEED_M_S = 1e-4     # spool_friction regularisation (docs/physics.md 6)
 
 
 # ---------------------------------------------------------------------------
-# laws (re-derived from physics.md; deliberately not shared with the simulator)
+# laws (re-derived from docs/physics.md; deliberately not shared with the simulator)
 # ---------------------------------------------------------------------------
 def segment_area(h: float, r_d: float) -> float:
     """A(h) = r_d^2 acos(1 - h/r_d) - (r_d - h) sqrt(2 r_d h - h^2), h clipped to [0, 2 r_d]."""
@@ -103,7 +103,7 @@ class _Bridge:
 
 
 # ---------------------------------------------------------------------------
-# the controller (physics.md section 4), re-derived
+# the controller (docs/physics.md section 4), re-derived
 # ---------------------------------------------------------------------------
 def rate_limited_command(params, u_samples) -> np.ndarray:
     """theta_c[k] = theta_c[k-1] + clip(u_k - theta_c[k-1], +-theta_v), clipped to +-N_0 dtheta."""

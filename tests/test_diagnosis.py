@@ -1,5 +1,5 @@
 """Mismatch diagnosis (`valve2d diagnose`, sim/diagnosis/): one small campaign per
-verdict, the recordings.md JSON contract, the statistics it rests on, and
+verdict, the docs/recordings.md JSON contract, the statistics it rests on, and
 one-line errors for bad input.
 
 Campaigns are built here with the simulator (short dwells, a step, 20 kHz,
@@ -114,7 +114,7 @@ def test_explained_rotary_friction(outcomes):
 
 
 def test_unexplained_backlash_outside_the_vocabulary(outcomes):
-    """A dead band in the theta sensor linkage: no effect of physics.md 6 expresses it."""
+    """A dead band in the theta sensor linkage: no effect of docs/physics.md 6 expresses it."""
     res = outcomes["backlash"].result
     assert res["verdict"] == "unexplained"
     assert res["explanation"] == [] and res["recalibrated"] == {}

@@ -2,8 +2,8 @@
 
 * Small signal (2 % stroke, smooth and pwm): python-control's linear chain
   (Eq. 7 stepper, Eq. 1 valve; and the same mechanics with the elastic coupling
-  of physics.md section 2) driven by the controller's exact sampled drive, as
-  physics.md section 4 defines it (re-derived in tests/oracle.py). The drive is
+  of docs/physics.md section 2) driven by the controller's exact sampled drive, as
+  docs/physics.md section 4 defines it (re-derived in tests/oracle.py). The drive is
   what the continuous Eq. 14 leaves out: the held command (phase -w T/2, gain
   sinc(w T/2)) and, in pwm, the duty-cycle average of the torque between two
   steps Z dtheta = 45 deg electrical apart, which is not linear in the duty:
@@ -12,7 +12,7 @@
   of J theta'' + B theta' + K(t) theta = T_m sin(Z theta_m(t))).
 * The controller's rate limiter (u -> theta_c) against the analytic describing
   function of a continuous rate limiter, with T small against the period.
-* The valve experiment's corner against 1/(2 pi tau_v) (physics.md section 3).
+* The valve experiment's corner against 1/(2 pi tau_v) (docs/physics.md section 3).
 * Bandwidths against the corrected linear theory (sim/theory.py).
 """
 import math
@@ -40,7 +40,7 @@ SMALL_FREQS_HZ = (5.0, 20.0, 50.0, 100.0, 200.0, 300.0, 400.0, 500.0)
 # independent references
 # ---------------------------------------------------------------------------
 def valve_time_constant(p):
-    """tau_v = A_L / (K_q cos beta), K_q = 2 C_d 2 sqrt(2 r_d h0 - h0^2) sqrt(p_s/rho) (physics.md 3)."""
+    """tau_v = A_L / (K_q cos beta), K_q = 2 C_d 2 sqrt(2 r_d h0 - h0^2) sqrt(p_s/rho) (docs/physics.md 3)."""
     chord = 2.0 * math.sqrt(2.0 * p.r_d * p.h0 - p.h0**2)
     k_q = 2.0 * p.C_d * chord * math.sqrt(p.p_s / p.rho)
     return math.pi * p.R**2 / (k_q * math.cos(p.beta))
@@ -178,7 +178,7 @@ def tracking_fraction(lam):
 
 
 def test_analytic_describing_function_reference_values():
-    # the facts physics.md section 5 states about the paper's rate limiter
+    # the facts docs/physics.md section 5 states about the paper's rate limiter
     onset = math.sqrt(1 + math.pi**2 / 4)
     assert onset == pytest.approx(1.862, abs=5e-4)
     assert tracking_fraction(onset * (1 - 1e-7)) < 1e-3

@@ -43,7 +43,7 @@ def random_walk_command(seed: int, duration: float = DURATION_S) -> Sampled:
 
 
 def userdata_schedule(m, experiment, command, n_steps):
-    """The plugin inputs of every step (physics.md 4, valve_plugin.c): window means of the
+    """The plugin inputs of every step (docs/physics.md 4, valve_plugin.c): window means of the
     phase currents and the field angle, or the imposed spool angle at mid-step."""
     h = m.opt.timestep
     centres = np.arange(n_steps) * h

@@ -1,6 +1,6 @@
 """The MuJoCo simulator against the independent ODE oracle (tests/oracle.py).
 
-The oracle integrates physics.md sections 2-4 and 6 with scipy (LSODA or Radau,
+The oracle integrates docs/physics.md sections 2-4 and 6 with scipy (LSODA or Radau,
 rtol 1e-9, restarted at every PWM edge, the spool mass kept and the
 incompressible chamber pressure found by brentq at every RHS call). Agreement
 is NRMSE = RMS(sim - oracle) / RMS(oracle) over the run.
@@ -46,7 +46,7 @@ def test_oracle_radau_and_lsoda_agree():
 
 
 def _linear_valve(p, bulk=None):
-    """x/theta of the linearised pilot stage (physics.md 3), oil compliance V_0/B optional."""
+    """x/theta of the linearised pilot stage (docs/physics.md 3), oil compliance V_0/B optional."""
     area = math.pi * p.R**2
     sq = math.sqrt(p.p_s / p.rho)
     K_x = 2 * p.C_d * 2 * math.sqrt(2 * p.r_d * p.h0 - p.h0**2) * sq * math.cos(p.beta)

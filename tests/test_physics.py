@@ -1,7 +1,7 @@
-"""The simulator against independent truths: closed forms of physics.md, linear
+"""The simulator against independent truths: closed forms of docs/physics.md, linear
 theory (python-control), and the physics of each effect of section 6.
 
-Every expected value here is computed in the test from physics.md's formulas,
+Every expected value here is computed in the test from docs/physics.md's formulas,
 not read from valve2d.sim.laws (whose values are checked against them).
 """
 import math
@@ -24,7 +24,7 @@ TOOTH_PITCH = 2 * math.pi / P.Z
 
 
 # ---------------------------------------------------------------------------
-# closed forms of physics.md section 3, written here from the text
+# closed forms of docs/physics.md section 3, written here from the text
 # ---------------------------------------------------------------------------
 def flow_gain(p):
     """K_q = 2 C_d * 2 sqrt(2 r_d h0 - h0^2) * sqrt(p_s / rho)."""
@@ -201,7 +201,7 @@ def test_rate_limiter_passes_a_slow_sine_and_clips_a_fast_one():
     assert np.mean(np.isclose(np.abs(increments), P.theta_v, rtol=1e-9)) > 0.5
     # where it clips, the slope is theta_v / T, and it never exceeds it
     assert np.max(np.abs(increments)) / P.T <= P.theta_v / P.T * (1 + 1e-9)
-    # the simulator's controller equals the limiter re-derived from physics.md 4
+    # the simulator's controller equals the limiter re-derived from docs/physics.md 4
     np.testing.assert_allclose(cf, rate_limited_command(P, fast(tk)), atol=1e-12)
     # a command beyond the stroke is held at +-N_0 dtheta
     big = RateLimitedMicrostepper.from_parameters(P).rate_limited_command(2 * STROKE * np.ones(30))
@@ -263,7 +263,7 @@ def test_slips_detected_beyond_the_rate_bound():
 
 
 # ---------------------------------------------------------------------------
-# effects (physics.md section 6)
+# effects (docs/physics.md section 6)
 # ---------------------------------------------------------------------------
 def test_rotary_friction_adds_the_coulomb_lag():
     """While the spool turns (|theta'| >> 0.01 rad/s) the Coulomb torque T_f is held by the

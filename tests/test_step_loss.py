@@ -38,7 +38,7 @@ def test_eq23_as_printed_and_corrected():
         ratio = sl.eq23_rate_bound(p, "printed") / sl.eq23_rate_bound(p, "corrected")
         assert ratio == pytest.approx(3.88 / 0.630, rel=1e-3)
     # the default set's tabulated rate theta_v/T = 31.4 rad/s is inside the corrected bound,
-    # the printed J_g (1.5e-5) puts it outside (physics.md section 5)
+    # the printed J_g (1.5e-5) puts it outside (docs/physics.md section 5)
     rate = PAPER.theta_v / PAPER.T
     assert sl.eq23_rate_bound(PAPER, "corrected") == pytest.approx(67.9, abs=0.1) and rate < 67.9
     assert sl.eq23_rate_bound(PAPER_AS_PRINTED, "corrected") == pytest.approx(21.5, abs=0.1)

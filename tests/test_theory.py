@@ -2,7 +2,7 @@
 
 Independent truths: a brute-force time-domain rate limiter (numpy only) with a
 first-harmonic FFT, closed forms (triangle regime, zero-order hold), the
-numbers physics.md section 5 quotes, and python-control's own pole/DC-gain
+numbers docs/physics.md section 5 quotes, and python-control's own pole/DC-gain
 computations of the models.
 """
 import math

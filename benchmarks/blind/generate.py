@@ -2,7 +2,7 @@
 
 Each case is one test campaign (sim/campaign.py: 14 recordings, 20 kHz, noise
 0.3 % of full scale) on a valve whose truth differs from the nominal belief by
-one hidden effect of physics.md section 6, two of them, a wrong nominal
+one hidden effect of docs/physics.md section 6, two of them, a wrong nominal
 parameter (a recalibration), or nothing at all (a control). Every magnitude is
 scaled so that, noise-free, the truth changes the signals by 1-5 % NRMSE (the
 larger of theta and x, over the whole set): small enough to be concealed.

@@ -5,7 +5,7 @@ For every case the diagnosis runs as a user would run it, in a subprocess:
     valve2d diagnose OUT/case_07/recordings --json OUT/case_07/diagnosis/diagnosis.json \
         --report OUT/case_07/diagnosis/report.md
 
-and its JSON (recordings.md) is compared with the truth file beside the set:
+and its JSON (docs/recordings.md) is compared with the truth file beside the set:
 
 - named: the claimed set (explanation effects + recalibrated parameters) against
   the true set (hidden effects + recalibrated parameters). A recalibrated p_s counts
@@ -50,7 +50,7 @@ README_START, README_END = "<!-- blind-results:start -->", "<!-- blind-results:e
 
 CATEGORIES = ("none", "one", "two", "recal")
 VERDICTS = ("no_mismatch", "explained", "unexplained", "failed")
-# a recalibrated parameter that is the very parameter of an effect (physics.md 6)
+# a recalibrated parameter that is the very parameter of an effect (docs/physics.md 6)
 RECAL_AS_EFFECT = {"p_s": "supply_pressure", "k_t": "coupling_compliance",
                    "bulk_modulus": "oil_compressibility"}
 EFFECT_OFF = {"T_f": 0.0, "T_L": 0.0, "T_d": 0.0, "tau_e": 0.0, "G_l": 0.0, "F_c": 0.0,
@@ -59,7 +59,7 @@ EFFECT_OFF = {"T_f": 0.0, "T_L": 0.0, "T_d": 0.0, "tau_e": 0.0, "G_l": 0.0, "F_c
 
 
 # Observationally equivalent truths: the bridge's flow gain K_q is proportional to
-# C_d*sqrt(p_s/rho) (physics.md 3, tau_v = A_L/(K_q cos beta)); with incompressible
+# C_d*sqrt(p_s/rho) (docs/physics.md 3, tau_v = A_L/(K_q cos beta)); with incompressible
 # oil only the axial spring k_a*x (~0.1 % of the end forces) tells them apart.
 FLOW_GAIN_CLASS = "flow_gain C_d*sqrt(p_s/rho)"
 EQUIVALENT = {"supply_pressure": FLOW_GAIN_CLASS, "recal:C_d": FLOW_GAIN_CLASS,
@@ -116,7 +116,7 @@ def claimed_items(diag: dict) -> tuple[dict[str, dict], dict[str, dict]]:
         token = recal_token(param)
         items.setdefault(token, {})[param] = value
     # valve2d's diagnosis also lists its recalibrations with intervals (an extension
-    # of recordings.md); use those intervals when present
+    # of docs/recordings.md); use those intervals when present
     for entry in diag.get("recalibration") or []:
         if isinstance(entry, dict) and entry.get("parameter") in (diag.get("recalibrated") or {}):
             token = recal_token(entry["parameter"])
@@ -138,7 +138,7 @@ def hypothesis_tokens(text: str) -> set[str]:
 
 def alternative_items(diag: dict) -> set[str]:
     """Tokens of the `equally_good` alternatives a diagnosis lists beside its claims
-    (an extension of recordings.md: what the recordings cannot tell apart)."""
+    (an extension of docs/recordings.md: what the recordings cannot tell apart)."""
     tokens = set()
     for entry in list(diag.get("explanation") or []) + list(diag.get("recalibration") or []):
         for alt in (entry.get("equally_good") or []) if isinstance(entry, dict) else []:

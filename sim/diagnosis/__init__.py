@@ -1,7 +1,7 @@
-"""Mismatch diagnosis of a recording set (recordings.md, physics.md section 6).
+"""Mismatch diagnosis of a recording set (docs/recordings.md, docs/physics.md section 6).
 
     from valve2d.sim.diagnosis import diagnose
-    outcome = diagnose("campaign/")      # outcome.result is the recordings.md JSON
+    outcome = diagnose("campaign/")      # outcome.result is the docs/recordings.md JSON
 
 Modules, in the order a diagnosis uses them: `describe` (what each recording
 is), `replay` (simulating model specs on the recordings), `noise` (noise

@@ -3,7 +3,7 @@
     valve2d diagnose DIR [--params FILE] [--json OUT.json] [--report OUT.md] [--seed N] [--quick]
 
 Writes the Markdown report (figures beside it, default diagnosis.md) and, with
---json, the machine-readable result of recordings.md; prints the verdict.
+--json, the machine-readable result of docs/recordings.md; prints the verdict.
 """
 from __future__ import annotations
 

@@ -45,7 +45,7 @@ EXPLAINED_SHARE = 0.9      # of the held-out excess score, when the rest is < 2 
 
 @dataclass
 class Outcome:
-    """Everything the report needs; `result` is the JSON of recordings.md."""
+    """Everything the report needs; `result` is the JSON of docs/recordings.md."""
 
     result: dict
     recordings: list
@@ -259,7 +259,7 @@ def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, pr
                 if s and s[0]["share"] >= SIGNATURE_MIN_SHARE:
                     sug[sig] = s[0]
             result["suggestion"] = {
-                "note": "data-driven, outside the vocabulary of physics.md section 6: a shape fitted to the "
+                "note": "data-driven, outside the vocabulary of docs/physics.md section 6: a shape fitted to the "
                         "residual, not a physics claim",
                 "by_signal": sug}
     if bar is not None:

@@ -1,4 +1,4 @@
-"""The hypotheses a diagnosis tries: every effect of physics.md section 6 and a
+"""The hypotheses a diagnosis tries: every effect of docs/physics.md section 6 and a
 recalibration of the nominal parameters a rig most often gets wrong.
 
 Each hypothesis has one fitted parameter (a "knob"); forward selection
@@ -12,7 +12,7 @@ null flow gain K_q...), never by a campaign generator:
 | load_torque | T_L | -2..2 T_m (linear, signed) | idem |
 | detent_torque | T_d | 1e-4..2 T_m (log) | idem |
 | coil_lag | tau_e | 1e-4..20 T (log) | controller period |
-| coupling_compliance | k_t | 1e-3 N m/rad..nominal (log) | softer than nominal only (physics.md 6) |
+| coupling_compliance | k_t | 1e-3 N m/rad..nominal (log) | softer than nominal only (docs/physics.md 6) |
 | clearance_leakage | G_l | 1e-4..10 G_ref (log) | G_ref = K_q h0 / (p_s/2): the leak that moves the null by h0 |
 | supply_pressure | p_s | 0.1..10 p_s (log) | nominal supply |
 | oil_compressibility | bulk_modulus | 1e-4..1/3 nominal (log) | softer oil (air) than nominal; above a third of the nominal 1.4 GPa the oil column rings near 7 kHz and beyond (centred spool), close to the Nyquist limit of a 20 kHz recording, and the integration step it needs would dominate the budget |
@@ -40,7 +40,7 @@ RECALIBRATED = ("J_g", "T_m", "B_r", "h0", "C_d")
 
 @dataclass(frozen=True)
 class Knob:
-    """One fitted parameter: physics.md name, bounds, scale, screening grid."""
+    """One fitted parameter: docs/physics.md name, bounds, scale, screening grid."""
 
     name: str
     lo: float

@@ -279,7 +279,7 @@ def _periodic_words(blocks) -> str:
 
 
 def located(features: list[BlockFeatures]) -> tuple[list[dict], dict]:
-    """The recordings.md `located` list and one overview sentence per signal."""
+    """The docs/recordings.md `located` list and one overview sentence per signal."""
     entries, overview = [], {}
     for sig in ("theta", "x"):
         blocks = [b for b in features if b.signal == sig]

@@ -183,7 +183,7 @@ class Excess:
 
 def pooled(parts: list[Excess]) -> Excess:
     """The same over a set: sums of squares over all samples of all recordings
-    (recordings.md: RMS(recorded - simulated) / RMS(recorded) over the whole set)."""
+    (docs/recordings.md: RMS(recorded - simulated) / RMS(recorded) over the whole set)."""
     tot = sum(p.n_independent for p in parts)
     if tot <= 0:
         return Excess(0.0, 0.0, 0.0, 0.0)

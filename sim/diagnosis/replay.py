@@ -2,7 +2,7 @@
 spec (nominal parameters, effects, sensor model), batched on MuJoCo's rollout
 threads.
 
-Sensor effects (sensor_delay, sensor_gain; physics.md section 6) never need a
+Sensor effects (sensor_delay, sensor_gain; docs/physics.md section 6) never need a
 new rollout on a `digital` recording: the measured signal is
 
     y_meas(t) = k * y_true(t - tau)          (measurement.py)

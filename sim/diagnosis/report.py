@@ -343,7 +343,7 @@ def _mismatch_lines(outcome):
     L.append("| **whole set** | " + " | ".join(
         f"{_pct(n.get(s))} | | {_pct(ex.get(s))}" if s in n else "- | - | -" for s in SIGNALS) + " |")
     L.append("")
-    L.append(f"Unfiltered, unaligned NRMSE (recordings.md definition on the raw signals): "
+    L.append(f"Unfiltered, unaligned NRMSE (docs/recordings.md definition on the raw signals): "
              + ", ".join(f"{k} {_pct(v)}" for k, v in res["mismatch"]["nrmse_raw"].items()) + ".")
     if res["mismatch"]["findings"]:
         L.append(f"\n{len(res['mismatch']['findings'])} finding(s) above tolerance: "
@@ -360,7 +360,7 @@ def _hypothesis_lines(outcome):
     L = []
     if res.get("split"):
         L.append(f"Fit split: {', '.join(res['split']['fit'])}. Held out: {', '.join(res['split']['heldout'])}.\n")
-    L.append("Every effect of physics.md section 6 and a recalibration of J_g, T_m, B_r, h0, C_d was screened on a "
+    L.append("Every effect of docs/physics.md section 6 and a recalibration of J_g, T_m, B_r, h0, C_d was screened on a "
              "grid (50 us step, fit split), the most promising fitted by bounded least squares (25 us), and judged "
              "on the held-out recordings. Score: reduced chi-square with noise and the 0.5 % model-form floor "
              "(about 1 when the model agrees). Accepted when the held-out score drops by at least 0.5 per fitted "

@@ -141,7 +141,7 @@ class Evaluation:
         return pooled(parts) if parts else None
 
     def nrmse(self) -> dict:
-        """recordings.md NRMSE per signal over these recordings (band-limited, aligned)."""
+        """docs/recordings.md NRMSE per signal over these recordings (band-limited, aligned)."""
         out = {}
         for sig in SIGNALS:
             p = self.pooled(sig)

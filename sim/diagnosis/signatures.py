@@ -1,7 +1,7 @@
 """Data-driven signatures of a residual that no hypothesis explains.
 
 Only used for an `unexplained` verdict, and reported as a suggestion, not as
-physics: the vocabulary of physics.md section 6 could not express the
+physics: the vocabulary of docs/physics.md section 6 could not express the
 mismatch, so these are shapes of the residual, fitted to it directly with the
 nominal simulation y as the only regressor (each band-limited like the
 residual):

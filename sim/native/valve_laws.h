@@ -2,7 +2,7 @@
  *
  * Every law the simulator uses is defined here once, in C, so that the MuJoCo
  * actuator plugin (valve_plugin.c) and the Python side (valve2d.sim.laws, via
- * ctypes) evaluate the very same code. Equations are those of physics.md; the
+ * ctypes) evaluate the very same code. Equations are those of docs/physics.md; the
  * paper's equation numbers are given where the paper has one.
  *
  * All quantities SI, angles in radians.
@@ -14,7 +14,7 @@
 extern "C" {
 #endif
 
-/* Parameters of the pilot hydraulic bridge (physics.md section 3). */
+/* Parameters of the pilot hydraulic bridge (docs/physics.md section 3). */
 typedef struct {
   double R;            /* spool land radius [m] */
   double r_d;          /* radius of holes A and B [m] */
@@ -30,7 +30,7 @@ typedef struct {
 /* Crescent (circular-segment) area of a hole of radius r_d overlapped to
  * height h (clipped to [0, 2 r_d]):
  *   A(h) = r_d^2 acos(1 - h/r_d) - (r_d - h) sqrt(2 r_d h - h^2)
- * (physics.md section 3; paper Eq. 3 relates it to a rectangle via K_lambda). */
+ * (docs/physics.md section 3; paper Eq. 3 relates it to a rectangle via K_lambda). */
 double v2d_crescent_area(double h, double r_d);
 
 /* dA/dh: the chord of the crescent, 2 sqrt(2 r_d h - h^2). */
@@ -49,14 +49,14 @@ void v2d_opening_heights(const v2d_bridge_params* p, double e,
 double v2d_orifice_flow(double C_d, double area, double dp, double rho);
 
 /* Net inflow into the controlled chamber at chamber pressure p_c:
- *   Q_A - Q_B - G_l p_c  (physics.md section 3, clearance_leakage of section 6). */
+ *   Q_A - Q_B - G_l p_c  (docs/physics.md section 3, clearance_leakage of section 6). */
 double v2d_chamber_net_inflow(const v2d_bridge_params* p, double e, double p_c,
                               double* d_inflow_d_pc);
 
 /* Flow gain of the bridge at fixed chamber pressure:
  *   K_x = d(Q_A - Q_B)/de = C_d cos(beta) [chord(h_A) sgn(p_s - p_c) sqrt(2|p_s - p_c|/rho)
  *                                         + chord(h_B) sgn(p_c) sqrt(2|p_c|/rho)]
- * (at the null: K_q cos(beta) of physics.md section 3, paper Eq. 2). */
+ * (at the null: K_q cos(beta) of docs/physics.md section 3, paper Eq. 2). */
 double v2d_chamber_flow_gain(const v2d_bridge_params* p, double e, double p_c);
 
 /* The bridge's operating point in one pass (the plugin's inner loop): the
@@ -68,7 +68,7 @@ double v2d_bridge_operating_point(const v2d_bridge_params* p, double e,
                                   double* flow_pressure_coef, double* flow_gain);
 
 /* Chamber pressure of the incompressible bridge: the root p_c of
- *   A_L x' = Q_A(p_c) - Q_B(p_c) - G_l p_c        (continuity, physics.md 3)
+ *   A_L x' = Q_A(p_c) - Q_B(p_c) - G_l p_c        (continuity, docs/physics.md 3)
  * found by a safeguarded Newton iteration from the guess p_guess.
  * Returns p_c; *flow_pressure_coef receives K_c = -d(net inflow)/d p_c > 0 at
  * the root, so that the bridge's hydraulic damping is A_L^2 / K_c. */
@@ -84,7 +84,7 @@ double v2d_chamber_pressure_step(const v2d_bridge_params* p, double e,
                                  double bulk_modulus, double volume, double h);
 
 /* Stepper electromagnetic torque from the two phase currents normalised by
- * their amplitude (physics.md 2, coil_lag of section 6; paper Eq. 5):
+ * their amplitude (docs/physics.md 2, coil_lag of section 6; paper Eq. 5):
  *   T_e = T_m (i_B cos(Z theta_r) - i_A sin(Z theta_r))
  * With ideal current drive i_A = cos(Z theta_m), i_B = sin(Z theta_m) and this
  * is T_m sin(Z (theta_m - theta_r)). */

@@ -2,9 +2,9 @@
  * hydraulic-bridge force of the 2D digital servo valve, at C speed.
  *
  * One plugin instance drives three actuators of models/valve2d/valve.xml:
- *   stepper        (rotor hinge)      T_e + detent torque        physics.md 2, 6
- *   bridge         (spool slide)      A_L p_c - A_R p_s - F_c    physics.md 3, 6
- *   spool_torque   (spool hinge)      -T_f tanh(theta'/0.01) - T_L   physics.md 6
+ *   stepper        (rotor hinge)      T_e + detent torque        docs/physics.md 2, 6
+ *   bridge         (spool slide)      A_L p_c - A_R p_s - F_c    docs/physics.md 3, 6
+ *   spool_torque   (spool hinge)      -T_f tanh(theta'/0.01) - T_L   docs/physics.md 6
  *
  * Inputs (mjData.userdata, written by valve2d.controllers for every step):
  *   [0] phase_current_a, [1] phase_current_b : the drive's normalised phase
@@ -13,7 +13,7 @@
  *   [2] field_angle: mean field angle theta_m over that window (slip check);
  *   [3] imposed_spool_angle: theta at t + h/2 for the `valve` experiment.
  *
- * Parameters are custom numerics named "valve2d/<physics.md name>", written
+ * Parameters are custom numerics named "valve2d/<docs/physics.md name>", written
  * into the compiled model by valve2d.sim.model from one parameter object; the
  * plugin reads them every step, so a model's parameters can be changed
  * without recompiling.
