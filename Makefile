@@ -11,7 +11,7 @@ OUT ?= demo_output
 $(BIN)/valve2d: pyproject.toml setup.py $(wildcard sim/native/*.c sim/native/*.h)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet -e '.[test,ray]'
 	@touch $@
 
 install: $(BIN)/valve2d

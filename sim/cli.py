@@ -26,6 +26,7 @@ _SUBCOMMANDS = {
     "audit": ("valve2d.sim.audit", "reproduce and check every numeric claim of the paper"),
     "steploss": ("valve2d.sim.step_loss", "map where the stepper loses steps"),
     "diagnose": ("valve2d.sim.diagnosis.cli", "diagnose a mismatch between model and recordings"),
+    "sweep": ("valve2d.sim.study.cli", "run a design or tolerance study of many valves (local or Ray)"),
 }
 
 

@@ -1,0 +1,376 @@
+"""Running a study in chunks, locally or on Ray, resumable.
+
+The valves (all drawn up front, `valves.valve_set`) are cut into chunks of
+`chunk_size` consecutive valves. Each finished chunk is written at once as one
+Parquet part, `OUT/parts/part-NNNNN.parquet`, by writing a temporary file and
+renaming it (atomic on POSIX): a part is either complete or absent. The
+manifest `OUT/manifest.json`, written before the first part, holds the study's
+fingerprint (a hash of every valve's parameters and effects, what is
+characterised and valve2d's version) and the chunk size. A rerun with the same
+study finds the manifest, skips the chunks whose part exists and runs the rest;
+a different study in the same folder is refused (or, with `restart`, its parts
+are removed first). When every part is there the parts are joined, in valve
+order, into `OUT/results.parquet` (or `.csv`), with the summary beside it.
+
+Engines:
+
+* `local` (default): the chunks one after the other in this process, each
+  chunk's dwells batched on MuJoCo's rollout threads (`workers` threads, default
+  all cores). Nothing to start.
+* `ray`: `ray.init()` starts a local Ray cluster (or joins `address`); one actor
+  per CPU of the cluster (or `workers`) imports valve2d, compiles the MJCF and
+  loads the plugin once, and then runs chunk after chunk (single-threaded
+  rollouts: Ray provides the parallelism) until the study is done; the driver
+  writes each part as its result arrives. On a remote cluster every node needs
+  valve2d installed (the same version) and, for a diagnosis, the recordings at
+  the same path.
+
+A chunk's results depend only on its valves, so both engines write identical
+parts.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import Valve2dError
+from .characterise import characterise, check_valves, output_columns
+from .spec import Study
+from .valves import ValveSet, valve_set
+
+ENGINES = ("local", "ray")
+MANIFEST = "manifest.json"
+PARTS = "parts"
+
+
+# ---------------------------------------------------------------------------
+# one chunk (the unit of work of every engine)
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ChunkResult:
+    index: int
+    columns: dict              # output column -> list (one entry per valve)
+    cpu_s: float               # CPU time of the process (all its threads) for the chunk
+    wall_s: float
+
+
+def run_chunk(characterisation, index: int, valves, nthread: int | None = None) -> ChunkResult:
+    wall, cpu = time.perf_counter(), time.process_time()
+    cols = characterise(characterisation, valves, nthread)
+    return ChunkResult(index, cols, time.process_time() - cpu, time.perf_counter() - wall)
+
+
+def chunks(n_valves: int, chunk_size: int) -> list[range]:
+    return [range(s, min(s + chunk_size, n_valves)) for s in range(0, n_valves, chunk_size)]
+
+
+# ---------------------------------------------------------------------------
+# the output folder
+# ---------------------------------------------------------------------------
+def fingerprint(study: Study, vs: ValveSet) -> str:
+    from valve2d import __version__
+
+    doc = {
+        "valve2d": __version__,
+        "characterisation": dataclasses.asdict(study.characterisation),
+        "valves": [[v.index, v.label, v.grid_point, v.params.to_dict(), [e.to_dict() for e in v.effects],
+                    v.recordings] for v in vs.valves],
+    }
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise Valve2dError(f"{path}: cannot write ({exc.strerror})") from None
+
+
+class Store:
+    """The output folder of a study: manifest, parts, results."""
+
+    def __init__(self, out: Path, fp: str, n_valves: int, chunk_size: int, study: Study, restart: bool):
+        self.out = Path(out)
+        self.parts = self.out / PARTS
+        try:
+            self.parts.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise Valve2dError(f"{self.out}: cannot create the output folder ({exc.strerror})") from None
+        manifest = self.out / MANIFEST
+        self.resumed = False
+        if manifest.exists():
+            try:
+                old = json.loads(manifest.read_text())
+            except (OSError, ValueError):
+                old = {}
+            same = old.get("fingerprint") == fp and old.get("valves") == n_valves
+            if not same and not restart:
+                raise Valve2dError(
+                    f"{self.out}: holds the results of another study (or of this one before it changed: "
+                    f"{old.get('study_file', '?')}); give another --out, or --restart to discard them")
+            if same and not restart:
+                chunk_size = int(old["chunk_size"])
+                self.resumed = True
+            else:
+                shutil.rmtree(self.parts)
+                self.parts.mkdir()
+                for name in ("results.parquet", "results.csv"):
+                    (self.out / name).unlink(missing_ok=True)
+        for stale in self.parts.glob(".*.tmp-*"):
+            stale.unlink(missing_ok=True)        # a part being written when a run was killed
+        self.chunk_size = chunk_size
+        if not self.resumed:
+            doc = {"fingerprint": fp, "valves": n_valves, "chunk_size": chunk_size,
+                   "chunks": len(chunks(n_valves, chunk_size)), "study": study.name,
+                   "study_file": str(study.path), "study_text": study.text}
+            _atomic_write_bytes(manifest, json.dumps(doc, indent=1).encode())
+
+    def part_path(self, index: int) -> Path:
+        return self.parts / f"part-{index:05d}.parquet"
+
+    def done(self) -> set[int]:
+        out = set()
+        for p in self.parts.glob("part-*.parquet"):
+            try:
+                out.add(int(p.stem.split("-")[1]))
+            except (IndexError, ValueError):
+                continue
+        return out
+
+    def write_part(self, index: int, table) -> Path:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        sink = pa.BufferOutputStream()
+        pq.write_table(table, sink)
+        path = self.part_path(index)
+        _atomic_write_bytes(path, sink.getvalue().to_pybytes())
+        return path
+
+    def read_parts(self, n_chunks: int):
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        return pa.concat_tables([pq.read_table(self.part_path(i)) for i in range(n_chunks)])
+
+
+# ---------------------------------------------------------------------------
+# tables
+# ---------------------------------------------------------------------------
+def _schema(study: Study, vs: ValveSet):
+    import pyarrow as pa
+
+    kinds = {"float": pa.float64(), "int": pa.int64(), "str": pa.string()}
+    fields = [pa.field("valve", pa.int64()), pa.field("label", pa.string())]
+    if study.grid:
+        fields.append(pa.field("grid_point", pa.int64()))
+    for name in vs.inputs:
+        fields.append(pa.field(name, pa.int64() if name in ("N_0", "Z") else pa.float64()))
+    fields += [pa.field(c.name, kinds[c.kind]) for c in output_columns(study.characterisation)]
+    return pa.schema(fields)
+
+
+def part_table(study: Study, vs: ValveSet, result: ChunkResult, rows: range):
+    import pyarrow as pa
+
+    valves = [vs.valves[i] for i in rows]
+    data = {"valve": [v.index for v in valves], "label": [v.label for v in valves]}
+    if study.grid:
+        data["grid_point"] = [v.grid_point for v in valves]
+    for name in vs.inputs:
+        data[name] = [getattr(v.params, name) for v in valves]
+    data.update(result.columns)
+    return pa.table(data, schema=_schema(study, vs))
+
+
+# ---------------------------------------------------------------------------
+# engines
+# ---------------------------------------------------------------------------
+@dataclass
+class StudyRun:
+    """What a run did: where it wrote, which chunks it ran, and their timings."""
+
+    out: Path
+    results: Path | None
+    chunks: int
+    skipped: int
+    engine: str
+    timings: list = field(default_factory=list)   # per chunk run: dict(index, cpu_s, wall_s, latency_s)
+    setup_s: float = 0.0                          # engine start-up (ray.init, actors)
+    compute_s: float = 0.0                        # wall time from the first chunk to the last
+    summary: object = None
+
+
+def _progress(enabled: bool, total: int, initial: int):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, desc="sweep", unit="valve", disable=not enabled,
+                file=sys.stderr, leave=False)
+
+
+def _run_local(study, vs, store, pending, workers, bar, run):
+    for index, rows in pending:
+        res = run_chunk(study.characterisation, index, [vs.valves[i] for i in rows], workers)
+        store.write_part(index, part_table(study, vs, res, rows))
+        run.timings.append({"index": index, "cpu_s": res.cpu_s, "wall_s": res.wall_s, "latency_s": res.wall_s})
+        bar.update(len(rows))
+
+
+class _Worker:
+    """A Ray actor: one process that keeps valve2d imported, the MJCF compiled and the
+    plugin loaded between chunks (sim/model.py caches them per process)."""
+
+    def __init__(self, characterisation):
+        from ..model import build_model
+        from ..parameters import PAPER
+
+        self.characterisation = characterisation
+        build_model(PAPER)          # compile and load the plugin now, not in the first chunk
+
+    def ready(self) -> bool:
+        return True
+
+    def run(self, index, valves):
+        return run_chunk(self.characterisation, index, valves, nthread=1)
+
+
+def ray_module():
+    try:
+        import ray
+    except ImportError:
+        raise Valve2dError("--engine ray needs Ray: pip install 'valve2d[ray]'") from None
+    return ray
+
+
+def _run_ray(study, vs, store, pending, workers, address, bar, run):
+    import logging
+
+    ray = ray_module()
+    t0 = time.perf_counter()
+    started_here = not ray.is_initialized()
+    if started_here:
+        kwargs = {"include_dashboard": False, "logging_level": logging.WARNING, "log_to_driver": True}
+        if address:
+            kwargs["address"] = address
+        elif workers:
+            kwargs["num_cpus"] = workers
+        try:
+            ray.init(**kwargs)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            where = f"the Ray cluster at {address}" if address else "a local Ray cluster"
+            raise Valve2dError(f"--engine ray: cannot start or join {where} ({exc})") from None
+    try:
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        n_actors = max(1, min(workers or cpus, cpus, len(pending)))
+        Worker = ray.remote(num_cpus=1)(_Worker)
+        actors = [Worker.remote(study.characterisation) for _ in range(n_actors)]
+        ray.get([a.ready.remote() for a in actors])
+        run.setup_s = time.perf_counter() - t0
+        t_start = time.perf_counter()
+        queue = list(pending)
+        inflight = {}
+
+        def submit(actor):
+            index, rows = queue.pop(0)
+            ref = actor.run.remote(index, [vs.valves[i] for i in rows])
+            inflight[ref] = (actor, index, rows, time.perf_counter())
+
+        for actor in actors:
+            if queue:
+                submit(actor)
+        while inflight:
+            ready, _ = ray.wait(list(inflight), num_returns=1)
+            ref = ready[0]
+            actor, index, rows, t_sub = inflight.pop(ref)
+            try:
+                res = ray.get(ref)
+            except ray.exceptions.RayTaskError as exc:
+                cause = exc.as_instanceof_cause() if hasattr(exc, "as_instanceof_cause") else exc
+                if isinstance(cause, Valve2dError):
+                    raise Valve2dError(str(cause).splitlines()[-1]) from None
+                raise
+            latency = time.perf_counter() - t_sub
+            if queue:
+                submit(actor)
+            store.write_part(index, part_table(study, vs, res, rows))
+            run.timings.append({"index": index, "cpu_s": res.cpu_s, "wall_s": res.wall_s, "latency_s": latency})
+            bar.update(len(rows))
+        run.compute_s = time.perf_counter() - t_start
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+# ---------------------------------------------------------------------------
+# the whole study
+# ---------------------------------------------------------------------------
+def default_output_dir(study: Study) -> Path:
+    return study.output_dir or Path(f"{study.path.stem}_results")
+
+
+def run_study(study: Study, *, engine: str = "local", address: str | None = None, out=None,
+              output_format: str | None = None, workers: int | None = None, chunk_size: int | None = None,
+              restart: bool = False, progress: bool = True, summary: bool = True) -> StudyRun:
+    """Run (or resume) a study and write its results; see the module docstring."""
+    if engine not in ENGINES:
+        raise Valve2dError(f"--engine {engine!r} is not known (known: {', '.join(ENGINES)})")
+    if engine == "local" and address:
+        raise Valve2dError("--address is for --engine ray")
+    if workers is not None and workers < 1:
+        raise Valve2dError(f"--workers {workers} must be at least 1")
+    if chunk_size is not None and chunk_size < 1:
+        raise Valve2dError(f"--chunk-size {chunk_size} must be at least 1")
+    if engine == "ray":
+        ray_module()
+    fmt = output_format or study.output_format
+    if fmt not in ("parquet", "csv"):
+        raise Valve2dError(f"--format {fmt!r} is not known (known: parquet, csv)")
+    vs = valve_set(study)
+    check_valves(vs.valves, study.characterisation, study.path)
+    out = Path(out) if out is not None else default_output_dir(study)
+    store = Store(out, fingerprint(study, vs), len(vs), chunk_size or study.chunk_size, study, restart)
+    all_chunks = list(enumerate(chunks(len(vs), store.chunk_size)))
+    done = store.done()
+    pending = [(i, rows) for i, rows in all_chunks if i not in done]
+    run = StudyRun(out, None, len(all_chunks), len(all_chunks) - len(pending), engine)
+    if pending:
+        initial = sum(len(rows) for i, rows in all_chunks if i in done)
+        with _progress(progress, len(vs), initial) as bar:
+            t0 = time.perf_counter()
+            if engine == "local":
+                _run_local(study, vs, store, pending, workers, bar, run)
+                run.compute_s = time.perf_counter() - t0
+            else:
+                _run_ray(study, vs, store, pending, workers, address, bar, run)
+    table = store.read_parts(len(all_chunks))
+    run.results = write_results(table, out, fmt)
+    if summary:
+        from .summary import summarise
+
+        run.summary = summarise(table, study, vs, out)
+    return run
+
+
+def write_results(table, out: Path, fmt: str) -> Path:
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    path = out / f"results.{fmt}"
+    sink = pa.BufferOutputStream()
+    if fmt == "parquet":
+        pq.write_table(table, sink)
+    else:
+        pacsv.write_csv(table, sink)
+    _atomic_write_bytes(path, sink.getvalue().to_pybytes())
+    return path
