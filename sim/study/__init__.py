@@ -12,11 +12,11 @@ valve), `runner` (chunks, parts and manifest, the local and Ray engines,
 resuming), `summary` (statistics, sensitivities, the figure), `cli`
 (`valve2d sweep`).
 """
-from .characterise import characterise, output_columns
+from .characterise import characterise_valves, output_columns
 from .runner import StudyRun, run_study
 from .spec import Study, load_study, parse_study
 from .summary import Summary, summarise
 from .valves import Valve, ValveSet, valve_set
 
-__all__ = ["Study", "StudyRun", "Summary", "Valve", "ValveSet", "characterise", "load_study",
+__all__ = ["Study", "StudyRun", "Summary", "Valve", "ValveSet", "characterise_valves", "load_study",
            "output_columns", "parse_study", "run_study", "summarise", "valve_set"]

@@ -7,7 +7,7 @@ round go to one `simulate_batch` call (MuJoCo rollout threads):
 
 1. bracket: dwells at f0 / 1.05 and f0 * 1.05 around the corrected linear
    theory's f_-3dB (`theory.predicted_bandwidth`), widened geometrically
-   (x 1.25, 1.6, 2.4, ...) until the gain is above -3 dB at the lower end and
+   (x 1.25, 1.6, 2.4, 4, 8, 16, 16, ...) until the gain is above -3 dB at the lower end and
    below it at the upper one, between 1 Hz and 0.95 of the Nyquist frequency
    1/(2T) (the default sweep's top);
 2. secant: while the bracket is wider than 5 %, one dwell at the crossing of
@@ -45,7 +45,8 @@ from ..frequency import DEFAULT_F_MAX_NYQUIST_FRACTION, analyse, plan_runs
 
 LEVEL_DB = -3.0
 BRACKET_FACTOR = 1.05          # first dwells at f0 / 1.05 and f0 * 1.05
-WIDEN_FACTORS = (1.25, 1.6, 2.4, 4.0, 8.0, 16.0)
+WIDEN_FACTORS = (1.25, 1.6, 2.4, 4.0, 8.0, 16.0)   # the last one repeats
+MAX_WIDEN_ROUNDS = 12
 SECANT_UNTIL = 1.05            # bracket ratio hi/lo below which the secant stops
 MAX_SECANT_ROUNDS = 4
 STENCIL = (-0.04, -0.02, 0.02, 0.04)
@@ -128,9 +129,9 @@ class BandwidthSearch:
                 self.stage = "secant"
                 return []
             fs = sorted(self.points)
-            if self.widen >= len(WIDEN_FACTORS):
+            if self.widen >= MAX_WIDEN_ROUNDS:
                 return self._finish_not_found("the search did not bracket -3 dB")
-            k = WIDEN_FACTORS[self.widen]
+            k = WIDEN_FACTORS[min(self.widen, len(WIDEN_FACTORS) - 1)]
             self.widen += 1
             if self.points[fs[0]] < LEVEL_DB:           # already below -3 dB: go down
                 return self._new([fs[0] / k]) or self._finish_not_found(
@@ -174,10 +175,13 @@ class BandwidthSearch:
 
     def record(self, meta, result) -> None:
         """Take in one finished dwell (`result` from `simulate_batch`)."""
-        a, dwell = meta
         sweep = analyse([result], [meta], self.params, self.effects, "digital", self.mode, result.dt)
-        self.points[dwell.frequency_hz] = float(sweep.gain_db[0])
-        self.slips += int(sweep.slips[0])
+        self.add(meta[1].frequency_hz, float(sweep.gain_db[0]), int(sweep.slips[0]))
+
+    def add(self, frequency_hz: float, gain_db: float, slips: int = 0) -> None:
+        """Take in the gain of a dwell at `frequency_hz` (a frequency `plan` returned)."""
+        self.points[frequency_hz] = gain_db
+        self.slips += slips
 
 
 def start_frequency(params, amplitude_frac: float) -> float:

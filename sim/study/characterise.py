@@ -111,18 +111,23 @@ def check_valves(valves, ch: Characterisation, origin) -> None:
         try:
             build_model(v.params, v.effects, "digital", ch.dt)
         except Valve2dError as exc:
-            raise Valve2dError(f"{origin}: valve {v.index} ({v.label}): {exc}") from None
+            why = str(exc).replace("--dt", "[simulation] dt")
+            raise Valve2dError(f"{origin}: valve {v.index}{_label(v)}: {why}") from None
         if ch.diagnosis is not None:
             rec = recordings_of(v, ch)
             if rec is None:
                 raise Valve2dError(f"{origin}: [characterise.diagnosis] needs recordings = \"DIR/{{valve}}\" "
-                                   f"or a '{'recordings'}' column in the [table]")
+                                   "or a 'recordings' column in the [table]")
             from ..recording import read_recording_set
 
             try:
                 read_recording_set(rec)
             except Valve2dError as exc:
-                raise Valve2dError(f"{origin}: valve {v.index} ({v.label}): recordings: {exc}") from None
+                raise Valve2dError(f"{origin}: valve {v.index}{_label(v)}: recordings: {exc}") from None
+
+
+def _label(v) -> str:
+    return "" if v.label == str(v.index) else f" ({v.label})"
 
 
 # ---------------------------------------------------------------------------
@@ -279,7 +284,7 @@ def _json_default(v):
 _STEPS = (("bandwidth", _bandwidth), ("bode", _bode), ("step_loss", _step_loss), ("diagnosis", _diagnosis))
 
 
-def characterise(ch: Characterisation, valves, nthread: int | None = None) -> dict[str, list]:
+def characterise_valves(ch: Characterisation, valves, nthread: int | None = None) -> dict[str, list]:
     """The output columns (`output_columns`) of `valves`, one entry per valve."""
     nthread = nthread or os.cpu_count() or 1
     cols = output_columns(ch)

@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import Valve2dError
-from .characterise import characterise, check_valves, output_columns
+from .characterise import characterise_valves, check_valves, output_columns
 from .spec import Study
 from .valves import ValveSet, valve_set
 
@@ -63,7 +63,7 @@ class ChunkResult:
 
 def run_chunk(characterisation, index: int, valves, nthread: int | None = None) -> ChunkResult:
     wall, cpu = time.perf_counter(), time.process_time()
-    cols = characterise(characterisation, valves, nthread)
+    cols = characterise_valves(characterisation, valves, nthread)
     return ChunkResult(index, cols, time.process_time() - cpu, time.perf_counter() - wall)
 
 

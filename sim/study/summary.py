@@ -66,8 +66,10 @@ def sensitivities(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float, np.n
     src = np.full(p, np.nan)
     rho = np.full(p, np.nan)
     r2 = math.nan
+    if n < _MIN_VALVES_FOR_SENSITIVITY or p == 0:
+        return src, r2, rho
     sx, sy = X.std(axis=0), y.std()
-    if n < _MIN_VALVES_FOR_SENSITIVITY or not sy > 0:
+    if not sy > 0:
         return src, r2, rho
     for j in range(p):
         if sx[j] > 0:
@@ -100,7 +102,7 @@ def summarise(table, study, vs, out: Path | None = None) -> Summary:
                      *(float(v) for v in np.percentile(y, [5, 50, 95])))
         else:
             stats = (math.nan,) * 5
-        src, r2, rho = sensitivities(X_all[ok], y) if inputs else (np.array([]), math.nan, np.array([]))
+        src, r2, rho = sensitivities(X_all[ok], y)
         outs.append(OutputSummary(c.name, c.unit, int(ok.sum()), int((~ok).sum()), *stats, r2,
                                   dict(zip(inputs, src.tolist())), dict(zip(inputs, rho.tolist()))))
     text = format_summary(outs, inputs, int(failure.sum()), table.num_rows)

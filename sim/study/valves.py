@@ -233,7 +233,7 @@ def valve_set(study: Study) -> ValveSet:
         except Valve2dError as exc:
             raise Valve2dError(f"{study.path}: valve {i}: {_culprit(exc, values, sources, table, s, i)}"
                                f"{exc}") from None
-        label = table.labels[s] if table is not None else str(s)
+        label = table.labels[s] if table is not None else str(i)
         rec = table.recordings[s] if table is not None and table.recordings is not None else None
         valves.append(Valve(i, label, params, study.effects, g, rec))
     return ValveSet(tuple(valves), inputs, sources)
@@ -253,5 +253,8 @@ def _culprit(exc, values, sources, table, sample, index) -> str:
                 return f"from {table.where(sample)}: "
             if src == "grid":
                 return f"from [grid] {name}: "
-            return f"draw {index} of {src}: "
+            hint = ""
+            if src.startswith("normal"):
+                hint = " (a normal draw can land anywhere: bound it with truncnormal low/high)"
+            return f"draw {index} of {src}{hint}: "
     return ""
