@@ -364,6 +364,22 @@ def test_local_and_ray_give_identical_results(tmp_path):
     assert all(np.isfinite(a.column("bandwidth_25pct_hz").to_pylist()))
 
 
+def test_sweep_joins_a_running_ray_cluster(tmp_path):
+    ray = pytest.importorskip("ray")
+    path = small_study(tmp_path, valves=2, chunk=1)
+    local = run_study(load_study(path), out=tmp_path / "local", progress=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="warning")
+    try:
+        address = ray.get_runtime_context().gcs_address
+        proc = subprocess.run([sys.executable, "-m", "valve2d.sim.cli", "sweep", str(path), "--engine", "ray",
+                               "--address", address, "--out", str(tmp_path / "joined"), "--no-progress"],
+                              capture_output=True, text=True, timeout=300)
+    finally:
+        ray.shutdown()
+    assert proc.returncode == 0, proc.stderr
+    assert pq.read_table(tmp_path / "joined" / "results.parquet").equals(pq.read_table(local.results))
+
+
 def test_a_killed_run_resumes_from_its_parts(tmp_path):
     path = small_study(tmp_path, valves=8, what="bandwidth", body="strokes = [1.0]", chunk=1)
     out = tmp_path / "out"

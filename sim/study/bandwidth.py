@@ -6,7 +6,7 @@ crossing; a tolerance study of 1000 valves at two strokes cannot. Each
 round go to one `simulate_batch` call (MuJoCo rollout threads):
 
 1. bracket: dwells at f0 / 1.05 and f0 * 1.05 around the corrected linear
-   theory's f_-3dB (`theory.predicted_bandwidth`), widened geometrically
+   theory's f_-3dB (`theory.predicted_response` on a log grid), widened geometrically
    (x 1.25, 1.6, 2.4, 4, 8, 16, 16, ...) until the gain is above -3 dB at the lower end and
    below it at the upper one, between 1 Hz and 0.95 of the Nyquist frequency
    1/(2T) (the default sweep's top);
@@ -109,9 +109,7 @@ class BandwidthSearch:
         return None
 
     def _secant(self, lo: float, hi: float) -> float:
-        g0, g1 = self.points[lo], self.points[hi]
-        w = (LEVEL_DB - g0) / (g1 - g0)
-        return math.exp(math.log(lo) + w * (math.log(hi) - math.log(lo)))
+        return crossing(lo, self.points[lo], hi, self.points[hi])
 
     def requests(self) -> list:
         """The dwells of the next round ([] once `result` is set)."""
@@ -184,13 +182,26 @@ class BandwidthSearch:
         self.slips += slips
 
 
-def start_frequency(params, amplitude_frac: float) -> float:
-    """The corrected linear theory's f_-3dB (docs: sim/theory.py), or a fifth of the
-    Nyquist frequency where the theory has none."""
-    from ..theory import predicted_bandwidth
+def start_frequency(params, amplitude_frac: float, points: int = 64) -> float:
+    """Where the corrected linear theory (sim/theory.py `predicted_response`, on a log grid
+    of `points` frequencies from 1 Hz to the top) first falls below -3 dB, interpolated
+    in log f; a fifth of the Nyquist frequency where it does not."""
+    from ..theory import predicted_response
 
+    f_top = DEFAULT_F_MAX_NYQUIST_FRACTION * 0.5 / params.T
+    freqs = np.geomspace(F_MIN_HZ, f_top, points)
     try:
-        f0 = predicted_bandwidth(params, amplitude_frac, "corrected", points=80)[0]
+        gain = 20.0 * np.log10(np.abs(predicted_response(params, amplitude_frac, freqs, "corrected")))
     except (ValueError, ArithmeticError):
-        f0 = math.nan
-    return f0 if math.isfinite(f0) else 0.1 / params.T
+        return 0.1 / params.T
+    below = np.nonzero(gain < LEVEL_DB)[0]
+    if below.size == 0 or below[0] == 0:
+        return 0.1 / params.T
+    k = below[0]
+    return crossing(freqs[k - 1], gain[k - 1], freqs[k], gain[k])
+
+
+def crossing(f0: float, g0: float, f1: float, g1: float) -> float:
+    """The -3 dB crossing of the straight line through (log f0, g0) and (log f1, g1) [dB]."""
+    w = (LEVEL_DB - g0) / (g1 - g0)
+    return math.exp(math.log(f0) + w * (math.log(f1) - math.log(f0)))

@@ -4,7 +4,7 @@ Each characterisation reuses valve2d's own analysis (compute functions only):
 
     bandwidth   the -3 dB frequency at each stroke (`bandwidth.BandwidthSearch`: dwells
                 planned and fitted by sim/frequency.py `plan_runs` / `analyse`, the start
-                from sim/theory.py `predicted_bandwidth`)
+                from sim/theory.py `predicted_response`)
     bode        gain and phase of x / (R tan(beta) u) at given amplitudes and frequencies
                 (sim/frequency.py `plan_runs` / `analyse`: the bode sweep's dwells)
     step_loss   the smallest amplitude that loses a tooth, per rate factor, on a map of

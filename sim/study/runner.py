@@ -17,7 +17,8 @@ Engines:
 * `local` (default): the chunks one after the other in this process, each
   chunk's dwells batched on MuJoCo's rollout threads (`workers` threads, default
   all cores). Nothing to start.
-* `ray`: `ray.init()` starts a local Ray cluster (or joins `address`); one actor
+* `ray`: `ray.init()` starts a new local Ray cluster (or joins `address`; in a
+  Python session where Ray is already initialised, that cluster is used); one actor
   per CPU of the cluster (or `workers`) imports valve2d, compiles the MJCF and
   loads the plugin once, and then runs chunk after chunk (single-threaded
   rollouts: Ray provides the parallelism) until the study is done; the driver
@@ -205,7 +206,9 @@ class StudyRun:
     chunks: int
     skipped: int
     engine: str
-    timings: list = field(default_factory=list)   # per chunk run: dict(index, cpu_s, wall_s, latency_s)
+    # per chunk run: index, valves, cpu_s and wall_s (of the worker), latency_s (from the driver's
+    # submitting it to its result, = wall_s locally), write_s (the driver writing the part)
+    timings: list = field(default_factory=list)
     setup_s: float = 0.0                          # engine start-up (ray.init, actors)
     compute_s: float = 0.0                        # wall time from the first chunk to the last
     summary: object = None
@@ -221,9 +224,22 @@ def _progress(enabled: bool, total: int, initial: int):
 def _run_local(study, vs, store, pending, workers, bar, run):
     for index, rows in pending:
         res = run_chunk(study.characterisation, index, [vs.valves[i] for i in rows], workers)
+        t_write = time.perf_counter()
         store.write_part(index, part_table(study, vs, res, rows))
-        run.timings.append({"index": index, "cpu_s": res.cpu_s, "wall_s": res.wall_s, "latency_s": res.wall_s})
+        run.timings.append({"index": index, "valves": len(rows), "cpu_s": res.cpu_s, "wall_s": res.wall_s,
+                            "latency_s": res.wall_s, "write_s": time.perf_counter() - t_write})
         bar.update(len(rows))
+
+
+def warm_up() -> None:
+    """Import what a chunk needs (python-control for the theory's start, ...), compile
+    the MJCF and load the plugin, so that the first chunk does not pay for them."""
+    from ..model import build_model
+    from ..parameters import PAPER
+    from .bandwidth import start_frequency
+
+    build_model(PAPER)
+    start_frequency(PAPER, 1.0)
 
 
 class _Worker:
@@ -231,11 +247,9 @@ class _Worker:
     plugin loaded between chunks (sim/model.py caches them per process)."""
 
     def __init__(self, characterisation):
-        from ..model import build_model
-        from ..parameters import PAPER
-
         self.characterisation = characterisation
-        build_model(PAPER)          # compile and load the plugin now, not in the first chunk
+        warm_up()
+
 
     def ready(self) -> bool:
         return True
@@ -259,10 +273,10 @@ def _run_ray(study, vs, store, pending, workers, address, bar, run):
     t0 = time.perf_counter()
     started_here = not ray.is_initialized()
     if started_here:
-        kwargs = {"include_dashboard": False, "logging_level": logging.WARNING, "log_to_driver": True}
-        if address:
-            kwargs["address"] = address
-        elif workers:
+        # "local" starts a new cluster even if RAY_ADDRESS or an earlier `ray start` names one
+        kwargs = {"address": address or "local", "include_dashboard": False,
+                  "logging_level": logging.WARNING, "log_to_driver": True}
+        if workers and not address:
             kwargs["num_cpus"] = workers
         try:
             ray.init(**kwargs)
@@ -302,8 +316,10 @@ def _run_ray(study, vs, store, pending, workers, address, bar, run):
             latency = time.perf_counter() - t_sub
             if queue:
                 submit(actor)
+            t_write = time.perf_counter()
             store.write_part(index, part_table(study, vs, res, rows))
-            run.timings.append({"index": index, "cpu_s": res.cpu_s, "wall_s": res.wall_s, "latency_s": latency})
+            run.timings.append({"index": index, "valves": len(rows), "cpu_s": res.cpu_s, "wall_s": res.wall_s,
+                                "latency_s": latency, "write_s": time.perf_counter() - t_write})
             bar.update(len(rows))
         run.compute_s = time.perf_counter() - t_start
     finally:
@@ -346,8 +362,11 @@ def run_study(study: Study, *, engine: str = "local", address: str | None = None
     if pending:
         initial = sum(len(rows) for i, rows in all_chunks if i in done)
         with _progress(progress, len(vs), initial) as bar:
-            t0 = time.perf_counter()
             if engine == "local":
+                t_setup = time.perf_counter()
+                warm_up()
+                run.setup_s = time.perf_counter() - t_setup
+                t0 = time.perf_counter()
                 _run_local(study, vs, store, pending, workers, bar, run)
                 run.compute_s = time.perf_counter() - t0
             else:
