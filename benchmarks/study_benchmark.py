@@ -44,7 +44,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from valve2d.sim.study import load_study, run_study
 
 HERE = Path(__file__).resolve().parent

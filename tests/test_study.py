@@ -30,8 +30,6 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
 from scipy import stats
-
-from valve2d import PAPER, Run, Sine, Step, simulate_batch
 from valve2d.sim import frequency
 from valve2d.sim.cli import main
 from valve2d.sim.errors import NumericalInstability, Valve2dError
@@ -41,6 +39,8 @@ from valve2d.sim.study import load_study, run_study, valve_set
 from valve2d.sim.study.bandwidth import BandwidthSearch, start_frequency
 from valve2d.sim.study.summary import sensitivities
 from valve2d.sim.study.valves import probabilities
+
+from valve2d import PAPER, Run, Sine, Step, simulate_batch
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -92,16 +92,16 @@ BAD = [
      r"\[parameters\.h0\]: a normal distribution needs sd or sd_rel"),
     ("[study]\nvalves = 3\n[parameters.Z]\ndistribution = 'normal'\nsd = 1\n[characterise.bandwidth]\n",
      r"\[parameters\.Z\] distribution = 'normal': Z is a whole number"),
-    ("[study]\nvalves = 3\n[parameters.h0]\ndistribution = 'triangular'\nlow = 1e-4\nhigh = 1.2e-4\n"
-     "mode = 2e-4\n[characterise.bandwidth]\n", r"\[parameters\.h0\] mode = 0\.0002 m: must lie in \[low, high\]"),
-    ("[study]\nvalves = 3\n[parameters.h0]\ndistribution = 'normal'\nsd = 1e-6\n"
-     "[characterise.bandwidth]\nstrokes = [0.25, 2]\n",
+    (("[study]\nvalves = 3\n[parameters.h0]\ndistribution = 'triangular'\nlow = 1e-4\nhigh = 1.2e-4\n"
+     "mode = 2e-4\n[characterise.bandwidth]\n"), r"\[parameters\.h0\] mode = 0\.0002 m: must lie in \[low, high\]"),
+    (("[study]\nvalves = 3\n[parameters.h0]\ndistribution = 'normal'\nsd = 1e-6\n"
+     "[characterise.bandwidth]\nstrokes = [0.25, 2]\n"),
      r"\[characterise\.bandwidth\] strokes = \[0\.25, 2\]: must be fractions of full stroke in \(0, 1\]"),
-    ("[study]\nvalves = 3\n[parameters.h0]\ndistribution = 'normal'\nsd = 1e-6\n"
-     "[characterise.bode]\namplitudes = [0.25]\nfrequencies_hz = [100, 1200]\n",
+    (("[study]\nvalves = 3\n[parameters.h0]\ndistribution = 'normal'\nsd = 1e-6\n"
+     "[characterise.bode]\namplitudes = [0.25]\nfrequencies_hz = [100, 1200]\n"),
      r"\[characterise\.bode\] frequencies_hz = \[100, 1200\]: must be frequencies in \(0, 1000\) Hz"),
-    ("[study]\nvalves = 3\n[parameters.h0]\ndistribution = 'normal'\nsd = 1e-6\n[grid]\nh0 = [1e-4]\n"
-     "[characterise.bandwidth]\n", r"\[grid\]: h0 is already set in \[parameters\.h0\]"),
+    (("[study]\nvalves = 3\n[parameters.h0]\ndistribution = 'normal'\nsd = 1e-6\n[grid]\nh0 = [1e-4]\n"
+     "[characterise.bandwidth]\n"), r"\[grid\]: h0 is already set in \[parameters\.h0\]"),
     ("[fixed]\nh0 = 0.2\n[characterise.bandwidth]\n",
      r"\[fixed\] parameters: h0 = 0\.2 m is outside its physical range \[1e-08, 0\.02\] m"),
     ("[effects.rotary_friction]\nT_f = 5\n[characterise.bandwidth]\n",
@@ -338,7 +338,7 @@ def test_results_do_not_depend_on_chunks_and_csv_matches_parquet(tmp_path):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     rows = (tmp_path / "whole" / "sensitivity.csv").read_text().splitlines()
     assert rows[0] == "output,input,src,spearman,r2,valves" and len(rows) == 1 + 2
-    assert "bandwidth_100pct_hz [Hz] | 5 |" in whole.summary.text
+    assert "bandwidth_100pct_hz [Hz] | 5/5 |" in whole.summary.text
 
 
 def test_sensitivities_of_a_known_linear_model():
@@ -373,7 +373,7 @@ def test_sweep_joins_a_running_ray_cluster(tmp_path):
         address = ray.get_runtime_context().gcs_address
         proc = subprocess.run([sys.executable, "-m", "valve2d.sim.cli", "sweep", str(path), "--engine", "ray",
                                "--address", address, "--out", str(tmp_path / "joined"), "--no-progress"],
-                              capture_output=True, text=True, timeout=300)
+                              check=False, capture_output=True, text=True, timeout=300)
     finally:
         ray.shutdown()
     assert proc.returncode == 0, proc.stderr
@@ -420,7 +420,7 @@ def test_cli_end_to_end(tmp_path, capsys):
     rc = main(["sweep", str(path), "--out", str(tmp_path / "o"), "--format", "csv", "--no-progress"])
     out = capsys.readouterr().out
     assert rc == 0
-    assert "| bode_25pct_150hz_gain_db [dB] | 3 |" in out and "wrote " in out
+    assert "| bode_25pct_150hz_gain_db [dB] | 3/3 |" in out and "wrote " in out
     with (tmp_path / "o" / "results.csv").open(newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 3 and [r["failure"] for r in rows] == [""] * 3

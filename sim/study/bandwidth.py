@@ -36,6 +36,7 @@ teeth its dwells lost.
 """
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -103,7 +104,7 @@ class BandwidthSearch:
     def _bracket(self):
         """The lowest adjacent pair (lo, hi) of dwells with gain(lo) >= -3 dB > gain(hi)."""
         fs = sorted(self.points)
-        for lo, hi in zip(fs, fs[1:]):
+        for lo, hi in itertools.pairwise(fs):
             if self.points[lo] >= LEVEL_DB > self.points[hi]:
                 return lo, hi
         return None

@@ -26,7 +26,12 @@ from .. import parameters as _parameters
 from ..commands import check_amplitude, check_frequency
 from ..effects import VOCABULARY, Effect
 from ..errors import Valve2dError
-from ..parameters import PARAMETER_SETS, ValveParameters, load_parameter_file, parameter_names
+from ..parameters import (
+    PARAMETER_SETS,
+    ValveParameters,
+    load_parameter_file,
+    parameter_names,
+)
 
 DISTRIBUTIONS = {
     # name: (required keys (alternatives separated by |), optional keys)
@@ -421,7 +426,7 @@ def _distribution(w: _Where, pname: str, spec, base: ValveParameters, claim) -> 
             if not a["low"] < a["high"]:
                 w.fail(where, f"must be below high = {_with_unit(a['high'], pname)}", "low", a["low"], pname)
             if not (a["low"] <= a["mean"] <= a["high"]) and _truncated_mass(a) < 1e-6:
-                w.fail(where, f"leaves almost nothing of the normal between low and high", "mean",
+                w.fail(where, "leaves almost nothing of the normal between low and high", "mean",
                        a["mean"], pname)
     elif kind == "uniform":
         if "low" in spec:
@@ -526,8 +531,8 @@ def _characterisation(w: _Where, data: dict, base: ValveParameters) -> Character
         w.keys(where, s, ("amplitudes", "frequencies_hz", "rate_factors"))
         factors = DEFAULT_STEP_LOSS_RATE_FACTORS
         if "rate_factors" in s:
-            factors = tuple(sorted(set(w.number(where, "rate_factors", v, positive=True)
-                                       for v in w.numbers(where, "rate_factors", s["rate_factors"]))))
+            factors = tuple(sorted({w.number(where, "rate_factors", v, positive=True)
+                                    for v in w.numbers(where, "rate_factors", s["rate_factors"])}))
         step_loss = StepLossSpec(
             amplitudes(where, "amplitudes", s["amplitudes"]) if "amplitudes" in s else DEFAULT_STEP_LOSS_AMPLITUDES,
             frequencies(where, "frequencies_hz", s["frequencies_hz"]) if "frequencies_hz" in s

@@ -20,6 +20,7 @@ sensitivities) and `summary.md` (the table `format_summary` prints).
 from __future__ import annotations
 
 import csv
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .characterise import output_columns
+from .store import atomic_write_bytes
 
 _MIN_VALVES_FOR_SENSITIVITY = 3
 
@@ -112,7 +114,7 @@ def summarise(table, study, vs, out: Path | None = None) -> Summary:
         csv_path = _write_sensitivity_csv(outs, inputs, out / "sensitivity.csv")
         figure = plot_summary(outs, inputs, table, failure, out / "summary.png", study.name)
         md = out / "summary.md"
-        md.write_text(f"# {study.name}\n\n{text}\n")
+        atomic_write_bytes(md, f"# {study.name}\n\n{text}\n".encode())
     return Summary(outs, inputs, figure, csv_path, md, text, int(failure.sum()))
 
 
@@ -122,7 +124,7 @@ def _fmt(v: float) -> str:
 
 def format_summary(outs, inputs, failures: int, n: int) -> str:
     lines = [f"{n} valves, {failures} failed" + (f"; inputs varied: {', '.join(inputs)}" if inputs else ""), "",
-             "| output | valves | mean | sd | 5 % | median | 95 % | largest SRC (Spearman) | R^2 |",
+             "| output | valves with a value | mean | sd | 5 % | median | 95 % | largest SRC (Spearman) | R^2 |",
              "|---|---|---|---|---|---|---|---|---|"]
     for o in outs:
         top = "n/a"
@@ -131,18 +133,19 @@ def format_summary(outs, inputs, failures: int, n: int) -> str:
             k = max(finite, key=lambda name: abs(finite[name]))
             top = f"{k} {finite[k]:+.2f} ({_fmt(o.spearman.get(k, math.nan))})"
         name = f"{o.name} [{o.unit}]" if o.unit else o.name
-        lines.append(f"| {name} | {o.valves} | {_fmt(o.mean)} | {_fmt(o.sd)} | {_fmt(o.p5)} | {_fmt(o.p50)} "
+        lines.append(f"| {name} | {o.valves}/{o.valves + o.missing} | {_fmt(o.mean)} | {_fmt(o.sd)} | {_fmt(o.p5)} | {_fmt(o.p50)} "
                      f"| {_fmt(o.p95)} | {top} | {_fmt(o.r2)} |")
     return "\n".join(lines)
 
 
 def _write_sensitivity_csv(outs, inputs, path: Path) -> Path:
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["output", "input", "src", "spearman", "r2", "valves"])
-        for o in outs:
-            for name in inputs:
-                w.writerow([o.name, name, repr(o.src[name]), repr(o.spearman[name]), repr(o.r2), o.valves])
+    fh = io.StringIO()
+    w = csv.writer(fh)
+    w.writerow(["output", "input", "src", "spearman", "r2", "valves"])
+    for o in outs:
+        for name in inputs:
+            w.writerow([o.name, name, repr(o.src[name]), repr(o.spearman[name]), repr(o.r2), o.valves])
+    atomic_write_bytes(path, fh.getvalue().encode())
     return path
 
 
@@ -181,7 +184,7 @@ def plot_summary(outs, inputs, table, failure, path: Path, title: str) -> Path:
         ax_h.set_title(label, fontsize=8)
         ax_h.set_ylabel("valves", fontsize=8)
         ax_h.tick_params(labelsize=7)
-        ax_h.text(0.02, 0.97, f"n = {o.valves}\nmean {_fmt(o.mean)}\nsd {_fmt(o.sd)}", fontsize=7, va="top",
+        ax_h.text(0.02, 0.97, f"n = {o.valves} of {o.valves + o.missing}\nmean {_fmt(o.mean)}\nsd {_fmt(o.sd)}", fontsize=7, va="top",
                   transform=ax_h.transAxes)
         if ax_s is not None:
             pos = np.arange(len(inputs))
@@ -198,6 +201,8 @@ def plot_summary(outs, inputs, table, failure, path: Path, title: str) -> Path:
                 ax_s.legend(fontsize=6, loc="lower right")
     fig.suptitle(f"{title}: {table.num_rows} valves", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    png = io.BytesIO()
+    fig.savefig(png, format="png", dpi=110)
     plt.close(fig)
+    atomic_write_bytes(Path(path), png.getvalue())
     return Path(path)

@@ -89,7 +89,7 @@ def read_table(source: TableSource) -> MeasuredTable:
                                f"(nor '{TABLE_LABEL_COLUMN}' or '{TABLE_RECORDINGS_COLUMN}'); "
                                f"list it in [table] ignore to skip it")
     if len(set(header)) != len(header):
-        dup = sorted({h for h in header if header.count(h) > 1})[0]
+        dup = min({h for h in header if header.count(h) > 1})
         raise Valve2dError(f"{path}: column '{dup}' appears twice")
     if not rows:
         raise Valve2dError(f"{path}: the table has no rows (one valve a row)")
@@ -157,14 +157,15 @@ def _read_csv(path: Path):
 
 
 def _read_parquet(path: Path):
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     try:
         table = pq.read_table(path)
+    except pa.ArrowInvalid as exc:      # not a Parquet file
+        raise Valve2dError(f"{path}: not a Parquet file ({exc})") from None
     except OSError as exc:
         raise Valve2dError(f"{path}: cannot read the table ({exc})") from None
-    except Exception as exc:   # pyarrow raises ArrowInvalid for a file that is not Parquet
-        raise Valve2dError(f"{path}: not a Parquet file ({type(exc).__name__}: {exc})") from None
     header = list(table.column_names)
     cols = [table.column(h).to_pylist() for h in header]
     rows = [list(r) for r in zip(*cols)] if cols else []
@@ -240,7 +241,7 @@ def valve_set(study: Study) -> ValveSet:
 
 
 def _typed(name: str, value: float):
-    return int(round(value)) if name in ("N_0", "Z") else float(value)
+    return round(value) if name in ("N_0", "Z") else float(value)
 
 
 def _culprit(exc, values, sources, table, sample, index) -> str:
