@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import NumericalInstability, Valve2dError
 from ..frequency import analyse, plan_runs
-from ..model import build_model
+from ..model import DEFAULT_TIMESTEP_S, build_model
 from ..simulate import simulate_batch
 from .bandwidth import BandwidthSearch, start_frequency
 from .spec import Characterisation
@@ -107,7 +107,12 @@ def recordings_of(valve, ch: Characterisation) -> str | None:
 def check_valves(valves, ch: Characterisation, origin) -> None:
     """Refuse, before any simulation, a valve the simulator cannot take (a timestep
     beyond its stability limit, ...) or a diagnosis without a readable recording set."""
+    h = DEFAULT_TIMESTEP_S if ch.dt is None else ch.dt
     for v in valves:
+        ratio = v.params.T / h
+        if abs(ratio - round(ratio)) > 1e-6 * ratio:   # the dwells' windows hold whole steps
+            raise Valve2dError(f"{origin}: valve {v.index}{_label(v)}: the timestep {h:g} s ([simulation] dt) "
+                               f"must divide its controller sample period T = {v.params.T:g} s")
         try:
             build_model(v.params, v.effects, "digital", ch.dt)
         except Valve2dError as exc:

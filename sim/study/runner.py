@@ -181,6 +181,10 @@ def _run_ray(study, vs, store, pending, workers, address, bar, run):
                 if isinstance(cause, Valve2dError):
                     raise Valve2dError(str(cause).splitlines()[-1]) from None
                 raise
+            except ray.exceptions.RayError as exc:     # a worker or its node died
+                raise Valve2dError(f"--engine ray: the worker running chunk {index} was lost "
+                                   f"({type(exc).__name__}); the {len(store.done())} parts written are kept: "
+                                   f"run the same command again to resume") from None
             latency = time.perf_counter() - t_sub
             if queue:
                 submit(actor)
