@@ -117,7 +117,7 @@ def main(argv=None) -> int:
     local_valve_cpu = sum(t["cpu_s"] for t in local.timings) / n
     rows = [("wall, total [s]", f"{local_wall:.1f}"), ("of which engine start-up [s]", f"{local.setup_s:.1f}"),
             ("wall, chunks [s]", f"{local.compute_s:.1f}"),
-            ("CPU, all processes [s]", f"{local_cpu:.1f}"),
+            ("CPU [s] (local: the process; Ray: driver + chunks in the actors)", f"{local_cpu:.1f}"),
             ("CPU per valve [ms]", ms(local_valve_cpu)),
             ("driver: part write per chunk [ms]", ms(np.mean([t["write_s"] for t in local.timings])))]
     cols = ["local"]

@@ -280,7 +280,9 @@ def test_bandwidth_search_agrees_with_the_bode_sweep():
     bode = frequency.sweep(PAPER, (), strokes, progress=False)     # what `valve2d bode` runs
     for a, r in zip(strokes, found):
         f_bode = frequency.bandwidth(bode, a)[0]
-        assert r.f_3db_hz == pytest.approx(f_bode, rel=0.01), (a, r, f_bode)
+        # about 1 % (measured: +0.9 % at 25 %, +0.4 % at 100 % stroke): the default sweep's
+        # dwells are 20 % apart and it interpolates a curved gain linearly between them
+        assert r.f_3db_hz == pytest.approx(f_bode, rel=0.012), (a, r, f_bode)
         assert r.dwells <= 8 and r.slips == 0 and r.note == ""
         # a dense sweep around the crossing (dwells 2 % apart) resolves it better than
         # the default 30-point grid: the search finds the same crossing to 0.3 %

@@ -44,7 +44,8 @@ def run(args) -> int:
     s = result.summary
     print(s.text)
     if result.skipped:
-        print(f"resumed: {result.skipped} of {result.chunks} chunks were already done in {result.out}")
+        print(f"resumed: {result.skipped} of {result.chunks} chunks (of {result.chunk_size} valves) were "
+              f"already done in {result.out}")
     if s.failures:
         print(f"valve2d: warning: {s.failures} valve(s) failed; see the failure column of {result.results}",
               file=sys.stderr)

@@ -74,6 +74,7 @@ class StudyRun:
     chunks: int
     skipped: int
     engine: str
+    chunk_size: int = 0
     # per chunk run: index, valves, cpu_s and wall_s (of the worker), latency_s (from the driver's
     # submitting it to its result, = wall_s locally), write_s (the driver writing the part)
     timings: list = field(default_factory=list)
@@ -156,7 +157,11 @@ def _run_ray(study, vs, store, pending, workers, address, bar, run):
         n_actors = max(1, min(workers or cpus, cpus, len(pending)))
         Worker = ray.remote(num_cpus=1)(_Worker)
         actors = [Worker.remote(study.characterisation) for _ in range(n_actors)]
-        ray.get([a.ready.remote() for a in actors])
+        try:
+            ray.get([a.ready.remote() for a in actors])
+        except ray.exceptions.RayError as exc:
+            raise Valve2dError(f"--engine ray: valve2d cannot start on the cluster's workers (is the same "
+                               f"valve2d installed on every node?): {str(exc).strip().splitlines()[-1]}") from None
         run.setup_s = time.perf_counter() - t0
         t_start = time.perf_counter()
         queue = list(pending)
@@ -230,7 +235,8 @@ def run_study(study: Study, *, engine: str = "local", address: str | None = None
     all_chunks = list(enumerate(chunks(len(vs), store.chunk_size)))
     done = store.done()
     pending = [(i, rows) for i, rows in all_chunks if i not in done]
-    run = StudyRun(out, None, len(all_chunks), len(all_chunks) - len(pending), engine)
+    run = StudyRun(out, None, len(all_chunks), len(all_chunks) - len(pending), engine,
+                   chunk_size=store.chunk_size)
     if pending:
         initial = sum(len(rows) for i, rows in all_chunks if i in done)
         with _progress(progress, len(vs), initial) as bar:

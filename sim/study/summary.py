@@ -184,8 +184,9 @@ def plot_summary(outs, inputs, table, failure, path: Path, title: str) -> Path:
         ax_h.set_title(label, fontsize=8)
         ax_h.set_ylabel("valves", fontsize=8)
         ax_h.tick_params(labelsize=7)
-        ax_h.text(0.02, 0.97, f"n = {o.valves} of {o.valves + o.missing}\nmean {_fmt(o.mean)}\nsd {_fmt(o.sd)}", fontsize=7, va="top",
-                  transform=ax_h.transAxes)
+        ax_h.text(0.02, 0.97, f"n = {o.valves} of {o.valves + o.missing}\nmean {_fmt(o.mean)}\nsd {_fmt(o.sd)}",
+                  fontsize=7, va="top", transform=ax_h.transAxes,
+                  bbox={"facecolor": "white", "alpha": 0.8, "linewidth": 0})
         if ax_s is not None:
             pos = np.arange(len(inputs))
             ax_s.barh(pos - 0.2, [o.src[i] for i in inputs], height=0.4, color="tab:orange", label="SRC")
@@ -197,10 +198,11 @@ def plot_summary(outs, inputs, table, failure, path: Path, title: str) -> Path:
             ax_s.invert_yaxis()
             ax_s.tick_params(labelsize=7)
             ax_s.set_title(f"sensitivity (linear R^2 = {_fmt(o.r2)})", fontsize=8)
-            if k == 0:
-                ax_s.legend(fontsize=6, loc="lower right")
     fig.suptitle(f"{title}: {table.num_rows} valves", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
+    if inputs:
+        handles, labels = axes[1, 0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="upper right", fontsize=7, ncol=2)
     png = io.BytesIO()
     fig.savefig(png, format="png", dpi=110)
     plt.close(fig)
