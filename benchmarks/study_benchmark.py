@@ -20,7 +20,8 @@ nodes of 32 cores (3200 actors), from these measurements alone:
 
     tasks = ceil(N / c),  waves = ceil(tasks / 3200)
     compute = waves * (c * t_valve + o_task)          t_valve: CPU per valve on one core
-    driver  = tasks * t_driver                        t_driver: the driver's part write + dispatch
+    driver  = tasks * t_driver                        t_driver: the driver's serial work per task
+                                                      (fetch the result, submit the next, write the part)
     T(c)    = t_start + max(compute, driver)          minimised over the chunk size c
 
 t_start is the measured local start-up (ray.init and the actors' first model
@@ -119,7 +120,8 @@ def main(argv=None) -> int:
             ("wall, chunks [s]", f"{local.compute_s:.1f}"),
             ("CPU [s] (local: the process; Ray: driver + chunks in the actors)", f"{local_cpu:.1f}"),
             ("CPU per valve [ms]", ms(local_valve_cpu)),
-            ("driver: part write per chunk [ms]", ms(np.mean([t["write_s"] for t in local.timings])))]
+            ("driver: serial work per chunk (fetch, submit, part write) [ms]",
+             ms(np.mean([t["driver_s"] for t in local.timings])))]
     cols = ["local"]
     verdict = ""
     if ray_stats is not None:
@@ -127,13 +129,13 @@ def main(argv=None) -> int:
         worker_cpu = sum(t["cpu_s"] for t in ray_run.timings)
         t_valve = worker_cpu / n
         o_task = float(np.mean([t["latency_s"] - t["wall_s"] for t in ray_run.timings]))
-        t_driver = float(np.mean([t["write_s"] for t in ray_run.timings])) + max(o_task, 0.0) / cores
+        t_driver = float(np.mean([t["driver_s"] for t in ray_run.timings]))
         over_total = ray_wall / local_wall - 1.0
         over_chunks = ray_run.compute_s / local.compute_s - 1.0
         cols.append("Ray (local cluster)")
         extra = [f"{ray_wall:.1f}", f"{ray_run.setup_s:.1f}", f"{ray_run.compute_s:.1f}",
                  f"{ray_driver_cpu + worker_cpu:.1f}", ms(t_valve),
-                 ms(np.mean([t["write_s"] for t in ray_run.timings]))]
+                 ms(t_driver)]
         rows = [(name, v, e) for (name, v), e in zip(rows, extra)]
         rows += [("Ray over local, total", "", f"{100 * over_total:+.1f} %"),
                  ("Ray over local, chunks only", "", f"{100 * over_chunks:+.1f} %"),
@@ -152,7 +154,8 @@ def main(argv=None) -> int:
         workers = CLUSTER_NODES * CORES_PER_NODE
         print(f"### Paper estimate on {CLUSTER_NODES} nodes x {CORES_PER_NODE} cores ({workers} actors)\n")
         print(f"from t_valve = {ms(t_valve)} ms CPU per valve on one core, o_task = {ms(o_task)} ms per task, "
-              f"t_driver = {ms(t_driver)} ms per task (part write + dispatch), t_start = {ray_run.setup_s:.1f} s\n")
+              f"t_driver = {ms(t_driver)} ms per task (the driver's fetch, submit and part write), "
+              f"t_start = {ray_run.setup_s:.1f} s\n")
         print("| valves | chunk size | tasks | waves | compute [s] | driver [s] | estimate [s] | one core [s] |")
         print("|---|---|---|---|---|---|---|---|")
         for size in (n, 1000 * n):

@@ -76,7 +76,8 @@ class StudyRun:
     engine: str
     chunk_size: int = 0
     # per chunk run: index, valves, cpu_s and wall_s (of the worker), latency_s (from the driver's
-    # submitting it to its result, = wall_s locally), write_s (the driver writing the part)
+    # submitting it to its result, = wall_s locally), write_s (the driver writing the part),
+    # driver_s (the driver's serial work for it: fetching the result, the next submit, the write)
     timings: list = field(default_factory=list)
     setup_s: float = 0.0                          # engine start-up (ray.init, actors)
     compute_s: float = 0.0                        # wall time from the first chunk to the last
@@ -95,8 +96,9 @@ def _run_local(study, vs, store, pending, workers, bar, run):
         res = run_chunk(study.characterisation, index, [vs.valves[i] for i in rows], workers)
         t_write = time.perf_counter()
         store.write_part(index, part_table(study, vs, res, rows))
+        write_s = time.perf_counter() - t_write
         run.timings.append({"index": index, "valves": len(rows), "cpu_s": res.cpu_s, "wall_s": res.wall_s,
-                            "latency_s": res.wall_s, "write_s": time.perf_counter() - t_write})
+                            "latency_s": res.wall_s, "write_s": write_s, "driver_s": write_s})
         bar.update(len(rows))
 
 
@@ -177,6 +179,7 @@ def _run_ray(study, vs, store, pending, workers, address, bar, run):
                 submit(actor)
         while inflight:
             ready, _ = ray.wait(list(inflight), num_returns=1)
+            t_ready = time.perf_counter()
             ref = ready[0]
             actor, index, rows, t_sub = inflight.pop(ref)
             try:
@@ -195,8 +198,9 @@ def _run_ray(study, vs, store, pending, workers, address, bar, run):
                 submit(actor)
             t_write = time.perf_counter()
             store.write_part(index, part_table(study, vs, res, rows))
+            done_s = time.perf_counter()
             run.timings.append({"index": index, "valves": len(rows), "cpu_s": res.cpu_s, "wall_s": res.wall_s,
-                                "latency_s": latency, "write_s": time.perf_counter() - t_write})
+                                "latency_s": latency, "write_s": done_s - t_write, "driver_s": done_s - t_ready})
             bar.update(len(rows))
         run.compute_s = time.perf_counter() - t_start
     finally:
