@@ -1,13 +1,16 @@
-"""`valve2d audit [--out DIR]`: every numeric claim of the paper, recomputed.
+"""The paper audit: every numeric claim of the paper, recomputed (`valve2d audit`).
 
-Writes DIR/audit.md (one table: claim, the paper's value, the recomputed value,
-a verdict, how it was computed; then the details), DIR/audit.json (the same
-rows, machine-readable) and the figures it refers to. Every number in the
-report is computed when the report is written, from the project's own code:
-the laws (`laws`), the linear theory (`theory`), the rate limiter's describing
+Every number is computed when the audit runs, from the project's own code: the
+laws (`laws`), the linear theory (`theory`), the rate limiter's describing
 function (`describing_function`) and the simulation (`simulate`,
 `frequency.sweep`). The paper's values are quoted as the paper's, from the
 table `PAPER_VALUES`, and never used as results.
+
+    audit = compute_audit()                 # claims and the data of every figure
+    report = run_audit("audit/")            # the same, written: audit.md, audit.json, figures
+
+This module computes; `sim/report/audit.py` draws the figures and writes the
+Markdown and JSON, and `sim/cli/audit.py` is the command line.
 
 Verdicts:
 
@@ -20,15 +23,18 @@ Verdicts:
     unverifiable  an experimental value the model of record does not reproduce
                   and that the paper's data do not decide
 
-`--fast` coarsens the simulated searches (for tests); the verdicts are the
-same, the numbers less finely resolved.
+The valve audited is the `paper` set unless another is given (`params`); its
+"as printed" twin has Table 4's J_g = 1.5e-5 kg m^2 with B_r scaled to keep
+xi_m (the `paper-as-printed` set for the paper's valve). `effects` are switched
+on in every simulation; the linear theory stays the paper's. `fast` coarsens
+the simulated searches (for tests); the verdicts are the same, the numbers less
+finely resolved.
 """
 from __future__ import annotations
 
-import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -36,8 +42,15 @@ import numpy as np
 from . import describing_function as df
 from . import laws, theory
 from .commands import Sine, Step
+from .effects import Effect
 from .errors import Valve2dError
+from .frequency import first_crossing_log
 from .parameters import PAPER, PAPER_AS_PRINTED, ValveParameters
+
+__all__ = ["VERDICTS", "PAPER_VALUES", "SPOOLS", "Claim", "ValveStep", "simulated_valve_steps",
+           "simulated_stepper_resonance", "StepLossBoundary", "simulated_step_loss_boundary", "SimulatedBandwidth",
+           "simulated_bandwidth", "simulated_parameter_for_gain", "control_response", "as_printed_twin", "Audit",
+           "AuditReport", "compute_audit", "run_audit", "STAGES"]
 
 VERDICTS = ("holds", "misprint", "wrong", "unverifiable")
 
@@ -86,6 +99,26 @@ class Claim:
             raise ValueError(f"verdict '{self.verdict}' not in {VERDICTS}")
 
 
+@dataclass(frozen=True)
+class _Valves:
+    """The valves an audit compares: `base` in the role of the paper set, `printed`
+    its Table 4 twin; the effects switched on in every simulation."""
+
+    base: ValveParameters
+    printed: ValveParameters
+    effects: tuple[Effect, ...]
+    fast: bool
+
+
+def as_printed_twin(params: ValveParameters) -> ValveParameters:
+    """The valve with Table 4's J_g = 1.5e-5 kg m^2 and B_r scaled to keep xi_m:
+    `paper-as-printed` for the paper's valve."""
+    if params == PAPER:
+        return PAPER_AS_PRINTED
+    factor = math.sqrt(PAPER_AS_PRINTED.J_g / params.J_g)
+    return params.replace(J_g=PAPER_AS_PRINTED.J_g, B_r=params.B_r * factor)
+
+
 def _g(x: float, digits: int = 3) -> str:
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "n/a"
@@ -104,15 +137,6 @@ def _agrees(a: float, b: float, tol: float = _REL_TOL) -> bool:
     return abs(a - b) <= tol * abs(b)
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 # ---------------------------------------------------------------------------
 # simulated measurements
 # ---------------------------------------------------------------------------
@@ -128,7 +152,8 @@ class ValveStep:
     tau: float
 
 
-def simulated_valve_steps(spools=SPOOLS, base: ValveParameters = PAPER) -> list[ValveStep]:
+def simulated_valve_steps(spools=SPOOLS, base: ValveParameters = PAPER, effects: tuple[Effect, ...] = ()
+                          ) -> list[ValveStep]:
     """Step the imposed spool rotation by a small angle (opening change 1 % of h0) on
     the paper's Fig. 4 rig (experiment `valve`) for each spool and fit
     x(t) = x_f (1 - exp(-t/tau)) by least squares (scipy curve_fit)."""
@@ -142,7 +167,7 @@ def simulated_valve_steps(spools=SPOOLS, base: ValveParameters = PAPER) -> list[
         p = base.replace(h0=h0, delta=delta)
         amp = 0.01 * h0 / (p.R * math.sin(p.beta))   # e cos(beta) = 1 % of h0
         duration = start + 12 * laws.valve_time_constant(p)
-        runs.append(Run(Step(amp, start=start), duration, p, experiment="valve",
+        runs.append(Run(Step(amp, start=start), duration, p, tuple(effects), experiment="valve",
                         label=f"valve step, spool h0 = {h0 * 1e3:g} mm"))
     out = []
     for (k, _, _), r in zip(spools, simulate_batch(runs)):
@@ -154,7 +179,7 @@ def simulated_valve_steps(spools=SPOOLS, base: ValveParameters = PAPER) -> list[
     return out
 
 
-def simulated_stepper_resonance(params_list) -> list[tuple[float, float]]:
+def simulated_stepper_resonance(params_list, effects: tuple[Effect, ...] = ()) -> list[tuple[float, float]]:
     """(f_m [Hz], xi_m) of the simulated stepper: a small field step (0.05 deg,
     passed by the rate limiter in one sample, held in `smooth` mode) and a
     least-squares fit of the spool angle to the second-order step response
@@ -164,7 +189,7 @@ def simulated_stepper_resonance(params_list) -> list[tuple[float, float]]:
     from .simulate import Run, simulate_batch
 
     amp = math.radians(0.05)
-    runs = [Run(Step(amp), 0.04, p, mode="smooth", label="stepper step") for p in params_list]
+    runs = [Run(Step(amp), 0.04, p, tuple(effects), mode="smooth", label="stepper step") for p in params_list]
 
     def response(t, w, xi):
         wd = w * math.sqrt(max(1 - xi**2, 1e-12))
@@ -194,20 +219,22 @@ class StepLossBoundary:
         return 0.5 * (self.last_safe + self.first_slip)
 
 
-def _step_loss_runs(p: ValveParameters, rates):
+def _step_loss_runs(p: ValveParameters, rates, effects: tuple[Effect, ...] = ()):
     from .simulate import Run
 
     f_m = theory.stepper_natural_frequency(p) / (2 * math.pi)
     runs = []
     for rate in rates:
         q = p.replace(theta_v=float(rate) * p.T)
-        runs.append(Run(Step(q.full_stroke), _STEP_LOSS_RUN_S, q, label=f"full-stroke step at {rate:g} rad/s"))
-        runs.append(Run(Sine(q.full_stroke, f_m), _STEP_LOSS_RUN_S, q,
+        runs.append(Run(Step(q.full_stroke), _STEP_LOSS_RUN_S, q, tuple(effects),
+                        label=f"full-stroke step at {rate:g} rad/s"))
+        runs.append(Run(Sine(q.full_stroke, f_m), _STEP_LOSS_RUN_S, q, tuple(effects),
                         label=f"full-stroke sine at f_m, {rate:g} rad/s"))
     return runs
 
 
-def simulated_step_loss_boundary(p: ValveParameters, fast: bool = False) -> StepLossBoundary:
+def simulated_step_loss_boundary(p: ValveParameters, fast: bool = False, effects: tuple[Effect, ...] = ()
+                                 ) -> StepLossBoundary:
     """The smallest rate limit theta_v/T (T held, theta_v varied) at which the stepper
     loses a tooth in either scenario: a full-stroke step, or a full-stroke sine at
     the stepper's natural frequency f_m (the worst case of the appendix, Eq. 22).
@@ -218,7 +245,7 @@ def simulated_step_loss_boundary(p: ValveParameters, fast: bool = False) -> Step
     coarse = np.geomspace(5.0, 600.0, 14 if fast else 28)
 
     def slips_at(rates):
-        res = simulate_batch(_step_loss_runs(p, rates))
+        res = simulate_batch(_step_loss_runs(p, rates, effects))
         return np.array([r.slip_count for r in res]).reshape(len(rates), len(scenarios))
 
     s = slips_at(coarse)
@@ -258,47 +285,41 @@ class SimulatedBandwidth:
         return math.isfinite(self.first_slip_hz) and not (self.first_slip_hz > self.f_3db)
 
 
-def _dwells(p: ValveParameters, amplitude_frac: float, freqs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _dwells(p: ValveParameters, amplitude_frac: float, freqs, effects: tuple[Effect, ...] = ()
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(frequencies used, x/(R tan(beta) u), slips) of sine dwells, by `frequency.sweep`."""
     from . import frequency
 
-    res = frequency.sweep(p, (), [amplitude_frac], list(freqs), progress=False)
+    res = frequency.sweep(p, tuple(effects), [amplitude_frac], list(freqs), progress=False)
     idx = res.indices(amplitude_frac)
     return res.frequency_hz[idx], res.response[idx], res.slips[idx]
 
 
-def _first_crossing_log(freqs, values, level) -> float:
-    below = np.nonzero(values < level)[0]
-    if below.size == 0 or below[0] == 0:
-        return math.nan
-    i = below[0]
-    a, b = math.log(freqs[i - 1]), math.log(freqs[i])
-    return float(math.exp(a + (level - values[i - 1]) / (values[i] - values[i - 1]) * (b - a)))
-
-
-def simulated_bandwidth(p: ValveParameters, amplitude_frac: float, fast: bool = False) -> SimulatedBandwidth:
+def simulated_bandwidth(p: ValveParameters, amplitude_frac: float, fast: bool = False,
+                        effects: tuple[Effect, ...] = ()) -> SimulatedBandwidth:
     """f_-3dB and f_-90deg of the simulated valve at one amplitude: sine dwells on a
     log grid from 20 Hz to 0.95 of Nyquist, then a finer grid inside the -3 dB
     bracket; log-f interpolation between the bracketing dwells."""
     f_max = 0.95 * 0.5 / p.T
     coarse = np.geomspace(20.0, f_max, 10 if fast else 18)
-    f, h, s = _dwells(p, amplitude_frac, coarse)
+    f, h, s = _dwells(p, amplitude_frac, coarse, effects)
     gain_db = 20 * np.log10(np.abs(h))
     below = np.nonzero(gain_db < -3.0)[0]
     if below.size and below[0] > 0:
         lo, hi = f[below[0] - 1], f[below[0]]
-        f2, h2, s2 = _dwells(p, amplitude_frac, np.geomspace(lo, hi, 5 if fast else 8)[1:-1])
+        f2, h2, s2 = _dwells(p, amplitude_frac, np.geomspace(lo, hi, 5 if fast else 8)[1:-1], effects)
         f, h, s = np.concatenate([f, f2]), np.concatenate([h, h2]), np.concatenate([s, s2])
         order = np.argsort(f)
         f, h, s = f[order], h[order], s[order]
     gain_db = 20 * np.log10(np.abs(h))
     phase = np.degrees(np.unwrap(np.angle(h)))
-    return SimulatedBandwidth(p, amplitude_frac, f, h, s, _first_crossing_log(f, gain_db, -3.0),
-                              _first_crossing_log(f, phase, -90.0))
+    return SimulatedBandwidth(p, amplitude_frac, f, h, s, first_crossing_log(f, gain_db, -3.0),
+                              first_crossing_log(f, phase, -90.0))
 
 
 def simulated_parameter_for_gain(p: ValveParameters, amplitude_frac: float, frequency_hz: float,
-                                 name: str, span: tuple[float, float], fast: bool = False) -> dict:
+                                 name: str, span: tuple[float, float], fast: bool = False,
+                                 effects: tuple[Effect, ...] = ()) -> dict:
     """The value of parameter `name` at which the simulated gain at `frequency_hz` is
     -3 dB, all else held: a log grid over span x nominal, then linear refinements
     of the bracket nearest the nominal value, then linear interpolation in dB.
@@ -313,7 +334,7 @@ def simulated_parameter_for_gain(p: ValveParameters, amplitude_frac: float, freq
                 q = p.replace(**{name: float(v)})
             except Valve2dError:
                 continue
-            _, h, s = _dwells(q, amplitude_frac, [frequency_hz])
+            _, h, s = _dwells(q, amplitude_frac, [frequency_hz], effects)
             kept.append(float(v))
             gains.append(20 * math.log10(abs(h[0])))
             slips.append(int(s[0]))
@@ -341,35 +362,21 @@ def simulated_parameter_for_gain(p: ValveParameters, amplitude_frac: float, freq
 # ---------------------------------------------------------------------------
 # the claims
 # ---------------------------------------------------------------------------
-def _k_lambda_rows(figs: dict, out: Path) -> list[Claim]:
+def _k_lambda_rows(v: _Valves, figs: dict) -> list[Claim]:
     eta = np.linspace(1e-6, 1.0, 400)
     k = theory.crescent_coefficient(eta)
     low, high = float(k[0]), float(k[-1])
     monotone = bool(np.all(np.diff(k) > 0))
     # K_lambda is the crescent over the rectangle h0 x chord: check with the laws
-    r_d = PAPER.r_d
+    r_d = v.base.r_d
     h = eta[1:] * r_d
     area = laws.crescent_area(h, r_d)
     ratio_err = float(np.max(np.abs(k[1:] * h * laws.crescent_chord(h, r_d) - area) / area))
     holds = (abs(low - PAPER_VALUES["k_lambda_low"]) < 1e-4 and abs(high - PAPER_VALUES["k_lambda_high"]) < 1e-9
              and monotone)
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(eta, k, lw=1.6, label="Eq. 3")
-    for v, txt in ((2 / 3, "2/3"), (math.pi / 4, "pi/4")):
-        ax.axhline(v, color="grey", lw=0.8, ls="--")
-        ax.text(0.02, v + 0.002, txt, fontsize=8)
-    for n, h0, _ in SPOOLS:
-        ax.plot(h0 / r_d, theory.crescent_coefficient(h0 / r_d), "o", label=f"spool {n} (h0 = {h0 * 1e3:g} mm)")
-    ax.set_xlabel("h0 / r_d")
-    ax.set_ylabel("K_lambda")
-    ax.set_title("Crescent coefficient K_lambda (paper Fig. 3)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "k_lambda.png", dpi=110)
-    plt.close(fig)
-    figs["k_lambda.png"] = "K_lambda against h0/r_d (Eq. 3, the paper's Fig. 3), with the three spools."
+    figs["k_lambda.png"] = {"eta": eta, "k_lambda": k,
+                            "spools": [(n, h0, h0 / r_d, float(theory.crescent_coefficient(h0 / r_d)))
+                                       for n, h0, _ in SPOOLS]}
     return [Claim(
         "k_lambda_range", "K_lambda lies in 2/3 .. pi/4 for h0/r_d from 0 to 1", "Eq. 3, Fig. 3",
         "2/3 .. pi/4", f"{low:.5f} .. {high:.5f} ({'monotone' if monotone else 'not monotone'})",
@@ -379,11 +386,11 @@ def _k_lambda_rows(figs: dict, out: Path) -> list[Claim]:
         {"low": low, "high": high, "monotone": monotone, "area_ratio_error": ratio_err})]
 
 
-def _valve_rows(figs: dict, out: Path, steps: list[ValveStep]) -> list[Claim]:
+def _valve_rows(v: _Valves, figs: dict, steps: list[ValveStep]) -> list[Claim]:
     rows = []
-    radicands = [theory.eq2_radicand(PAPER.replace(h0=h0, delta=d), as_printed=True) for _, h0, d in SPOOLS]
-    fixed = [theory.eq2_radicand(PAPER.replace(h0=h0, delta=d), as_printed=False) for _, h0, d in SPOOLS]
-    imag = [theory.valve_time_constant_eq2(PAPER.replace(h0=h0, delta=d), as_printed=True) for _, h0, d in SPOOLS]
+    radicands = [theory.eq2_radicand(v.base.replace(h0=h0, delta=d), as_printed=True) for _, h0, d in SPOOLS]
+    fixed = [theory.eq2_radicand(v.base.replace(h0=h0, delta=d), as_printed=False) for _, h0, d in SPOOLS]
+    imag = [theory.valve_time_constant_eq2(v.base.replace(h0=h0, delta=d), as_printed=True) for _, h0, d in SPOOLS]
     misprint = all(r < 0 for r in radicands) and all(r > 0 for r in fixed)
     rows.append(Claim(
         "eq2_radicand", "Eq. 2's radicand 2 r_d h0 - r_d^2 + delta^2", "Eq. 2",
@@ -396,8 +403,8 @@ def _valve_rows(figs: dict, out: Path, steps: list[ValveStep]) -> list[Claim]:
     # dA/dh = chord: finite differences of the crescent area
     h = np.array([h0 for _, h0, _ in SPOOLS])
     eps = 1e-9
-    fd = (laws.crescent_area(h + eps, PAPER.r_d) - laws.crescent_area(h - eps, PAPER.r_d)) / (2 * eps)
-    chord_err = float(np.max(np.abs(fd / laws.crescent_chord(h, PAPER.r_d) - 1)))
+    fd = (laws.crescent_area(h + eps, v.base.r_d) - laws.crescent_area(h - eps, v.base.r_d)) / (2 * eps)
+    chord_err = float(np.max(np.abs(fd / laws.crescent_chord(h, v.base.r_d) - 1)))
     for (n, h0, delta), st in zip(SPOOLS, steps):
         p = st.params
         eq2 = theory.valve_time_constant_printed(p)
@@ -414,25 +421,8 @@ def _valve_rows(figs: dict, out: Path, steps: list[ValveStep]) -> list[Claim]:
             f"has 8 K_lambda C_d = {8 * k_l:.3f} C_d (dA/dh = chord: finite differences agree to {chord_err:.1e}); "
             f"simulation: first-order fit to a valve-experiment step (opening change 1 % of h0)",
             {"eq2_s": eq2, "first_principles_s": fp, "simulated_s": st.tau, "k_lambda": k_l}))
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    for st in steps:
-        line, = ax.plot(st.t * 1e3, st.x / st.final, lw=1.6, label=f"spool {st.spool}: simulation")
-        ax.plot(st.t * 1e3, 1 - np.exp(-st.t / laws.valve_time_constant(st.params)), "--", color=line.get_color(),
-                lw=1, label=f"spool {st.spool}: first principles tau_v = {_ms(laws.valve_time_constant(st.params))}")
-        ax.plot(st.t * 1e3, 1 - np.exp(-st.t / theory.valve_time_constant_printed(st.params)), ":",
-                color=line.get_color(), lw=1,
-                label=f"spool {st.spool}: Eq. 2 tau_v = {_ms(theory.valve_time_constant_printed(st.params))}")
-    ax.set_xlabel("time after the step [ms]")
-    ax.set_ylabel("x / x_final")
-    ax.set_title("Valve experiment (imposed rotation): step responses")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=6.5)
-    fig.tight_layout()
-    fig.savefig(out / "valve_steps.png", dpi=110)
-    plt.close(fig)
-    figs["valve_steps.png"] = ("Valve-experiment step responses of the three spools (simulation) against "
-                               "the first-order lags with the first-principles tau_v and with Eq. 2's.")
+    figs["valve_steps.png"] = {"steps": [(st.spool, st.t, st.x / st.final, laws.valve_time_constant(st.params),
+                                          theory.valve_time_constant_printed(st.params)) for st in steps]}
     return rows
 
 
@@ -454,7 +444,7 @@ def _brute_force_df_error() -> float:
     return worst
 
 
-def _rate_limiter_rows(figs: dict, out: Path) -> list[Claim]:
+def _rate_limiter_rows(v: _Valves, figs: dict) -> list[Claim]:
     rows = []
     check = _brute_force_df_error()
     how_df = f"exact describing function (closed-form pieces); time-domain check error {check:.1e}"
@@ -508,83 +498,47 @@ def _rate_limiter_rows(figs: dict, out: Path) -> list[Claim]:
         "holds" if _agrees(c_paper_point, PAPER_VALUES["eq13_constant"]) else "wrong",
         "1/sqrt(1 + (w tau)^2) = gain at w = lambda theta_v/(A T): c = sqrt(1/gain^2 - 1)/lambda",
         {"from_paper_point": c_paper_point, "exact_at_1614": c_exact_1614, "matched_at_3db": c_3db}))
-    # figure: gain and phase against lambda, with Eq. 12-13 and the paper's point
+    # the figures' data: the describing function against lambda, per-sample points, Eq. 12-13's lag
     lam = np.linspace(0.05, 4.0, 400)
-    n = df.rate_limiter_df(lam)
-    p = PAPER
-    plt = _plt()
-    fig, (ax_g, ax_p) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True)
-    ax_g.plot(lam, np.abs(n), lw=1.8, label="exact describing function (continuous)")
-    ax_p.plot(lam, np.degrees(np.angle(n)), lw=1.8)
-    for frac, style in ((0.25, "s"), (1.0, "^")):
+    p = v.base
+    per_sample = {}
+    for frac in (0.25, 1.0):
         amp = frac * p.full_stroke
         f = np.linspace(5, 0.95 * 0.5 / p.T, 40 if frac < 1 else 25)
         lam_d = df.lambda_parameter(amp, f, p.T, p.theta_v)
         keep = lam_d <= lam[-1]
-        nd = np.array([df.discrete_rate_limiter_df(amp, fi, p.T, p.theta_v) for fi in f[keep]])
-        ax_g.plot(lam_d[keep], np.abs(nd), style, ms=3.5, label=f"per-sample (T, theta_v of Table 5), {100 * frac:g} % stroke")
-        ax_p.plot(lam_d[keep], np.degrees(np.angle(nd)), style, ms=3.5)
-    for c, style, label in ((PAPER_VALUES["eq13_constant"], ":", "Eq. 12-13 as printed (3.88)"),
-                            (c_paper_point, "--", f"Eq. 12-13 with {c_paper_point:.3f}")):
-        first = 1 / (1 + 1j * c * lam)
-        ax_g.plot(lam, np.abs(first), style, lw=1.2, label=label)
-        ax_p.plot(lam, np.degrees(np.angle(first)), style, lw=1.2)
-    ax_g.plot([paper_onset], [PAPER_VALUES["gain_at_1614"]], "k*", ms=11, label="paper: 0.701 at 1.614")
-    ax_g.plot([paper_onset], [g_1614], "ko", ms=5, label=f"exact at 1.614: {g_1614:.3f}")
-    for ax in (ax_g, ax_p):
-        ax.axvline(df.TRIANGLE_ONSET_LAMBDA, color="grey", lw=0.8, ls="--")
-        ax.axvline(1.0, color="grey", lw=0.8, ls=":")
-        ax.grid(alpha=0.3)
-    ax_g.axhline(_GAIN_3DB, color="grey", lw=0.6)
-    ax_g.set_ylabel("gain |N|")
-    ax_p.set_ylabel("phase [deg]")
-    ax_p.set_xlabel("lambda = 2 pi f A T / theta_v")
-    ax_g.set_title("Rate limiter describing function (dashed: triangle onset sqrt(1 + pi^2/4))", fontsize=10)
-    ax_g.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "rate_limiter_df.png", dpi=110)
-    plt.close(fig)
-    figs["rate_limiter_df.png"] = ("The rate limiter's describing function against lambda: exact continuous, "
-                                   "per-sample (the controller's hold included) at 25 % and 100 % stroke, "
-                                   "Eq. 12-13's first-order lag as printed and with the recomputed constant.")
-    # figure: waveforms (Fig. 10)
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.2), sharey=True)
+        per_sample[frac] = (lam_d[keep], np.array([df.discrete_rate_limiter_df(amp, fi, p.T, p.theta_v)
+                                                   for fi in f[keep]]))
+    figs["rate_limiter_df.png"] = {
+        "lambda": lam, "exact": df.rate_limiter_df(lam), "per_sample": per_sample,
+        "first_order": [(PAPER_VALUES["eq13_constant"], ":", "Eq. 12-13 as printed (3.88)"),
+                        (c_paper_point, "--", f"Eq. 12-13 with {c_paper_point:.3f}")],
+        "paper_point": (paper_onset, PAPER_VALUES["gain_at_1614"]), "exact_at_paper_onset": g_1614,
+        "triangle_onset": df.TRIANGLE_ONSET_LAMBDA, "gain_3db": _GAIN_3DB}
     theta = np.linspace(0, 4 * math.pi, 4000)
-    for ax, lam_c in zip(axes, (0.8, 1.5, 2.6)):
+    waves = []
+    for lam_c in (0.8, 1.5, 2.6):
         nl = df.RateLimiterNonlinearity(1.0, 1 / (2 * math.pi), samples_per_period=2000)
-        y = np.array([nl(v) for v in lam_c * np.sin(np.concatenate([theta, theta + 4 * math.pi]))])[len(theta):]
-        ax.plot(theta, np.sin(theta), lw=1, label="input")
-        ax.plot(theta, y / lam_c, lw=1.6, label="rate-limited")
-        ax.set_title(f"lambda = {lam_c:g}")
-        ax.set_xlabel("w t [rad]")
-        ax.grid(alpha=0.3)
-    axes[0].set_ylabel("normalised angle")
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "rate_limiter_waveforms.png", dpi=110)
-    plt.close(fig)
-    figs["rate_limiter_waveforms.png"] = "The continuous rate limiter's output in the three regimes (the paper's Fig. 10)."
+        y = np.array([nl(x) for x in lam_c * np.sin(np.concatenate([theta, theta + 4 * math.pi]))])[len(theta):]
+        waves.append((lam_c, y / lam_c))
+    figs["rate_limiter_waveforms.png"] = {"theta": theta, "waves": waves}
     return rows
 
 
 def _eq23(p: ValveParameters, constant: float) -> float:
     """Eq. 23's rate bound 2 c pi xi_m w_m / Z [rad/s] for Eq. 13's constant c
-    (`step_loss.eq23_rate_bound` where that module is present)."""
-    try:
-        from . import step_loss
-    except ImportError:
-        step_loss = None
-    if step_loss is not None and hasattr(step_loss, "eq23_rate_bound"):
-        if math.isclose(constant, step_loss.eq13_constant("printed")):
-            return step_loss.eq23_rate_bound(p, "printed")
-        return step_loss.eq23_rate_bound(p, "corrected") * constant / step_loss.eq13_constant("corrected")
-    return 2 * constant * math.pi * theory.stepper_damping_ratio(p) * theory.stepper_natural_frequency(p) / p.Z
+    (`step_loss.eq23_rate_bound`)."""
+    from . import step_loss
+
+    if math.isclose(constant, step_loss.eq13_constant("printed")):
+        return step_loss.eq23_rate_bound(p, "printed")
+    return step_loss.eq23_rate_bound(p, "corrected") * constant / step_loss.eq13_constant("corrected")
 
 
-def _stepper_rows(figs: dict, out: Path, fast: bool, boundary: StepLossBoundary,
+def _stepper_rows(v: _Valves, figs: dict, boundary: StepLossBoundary,
                   boundary_printed: StepLossBoundary, slips_tabulated: dict) -> list[Claim]:
     rows = []
-    p = PAPER
+    p = v.base
     w_m, xi = theory.stepper_natural_frequency(p), theory.stepper_damping_ratio(p)
     c_fixed = df.first_order_constant(PAPER_VALUES["triangle_onset_lambda"], PAPER_VALUES["gain_at_1614"])
     c_3db = df.first_order_constant(df.lambda_at_gain(_GAIN_3DB), _GAIN_3DB)
@@ -627,47 +581,30 @@ def _stepper_rows(figs: dict, out: Path, fast: bool, boundary: StepLossBoundary,
         f"{math.degrees(tab):.0f} deg/s = {tab:.1f} rad/s",
         f"default set: slew limit {theory.slew_limit(p):.1f} rad/s, simulated boundary {sim:.1f} rad/s, "
         f"full-stroke step and sine at f_m at {tab:.1f} rad/s lose {slips_tabulated['paper']} teeth; "
-        f"paper-as-printed: slew limit {theory.slew_limit(PAPER_AS_PRINTED):.1f} rad/s, boundary "
+        f"paper-as-printed: slew limit {theory.slew_limit(v.printed):.1f} rad/s, boundary "
         f"{boundary_printed.boundary:.1f} rad/s, {slips_tabulated['paper-as-printed']} teeth lost",
         "holds" if ok_paper and sim > tab else "wrong",
         "simulation of the default set (B_r is an assumption: the paper gives no damping; xi_m = 0.35)",
         {"tabulated_rad_s": tab, "slips_paper": slips_tabulated["paper"],
          "slips_as_printed": slips_tabulated["paper-as-printed"]}))
-    # step-loss figure
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for b, name in ((boundary, "paper"), (boundary_printed, "paper-as-printed")):
-        for k, sc in enumerate(b.scenarios):
-            ax.semilogx(b.rates, b.slips[:, k], "o-" if k == 0 else "s--", ms=3.5, lw=1,
-                        label=f"{name}: {sc}")
-    for v, txt, style in ((tab, "tabulated theta_v/T", "-"), (eq23, "Eq. 23 (7.76)", ":"),
-                          (eq23_fixed, f"Eq. 23 with 2 x {c_fixed:.3f}", "--"),
-                          (theory.slew_limit(p), "slew limit (paper set)", "-.")):
-        ax.axvline(v, color="grey", ls=style, lw=1)
-        ax.text(v, ax.get_ylim()[1] * 0.9, txt, rotation=90, fontsize=7, va="top")
-    ax.set_xlabel("rate limit theta_v / T [rad/s]")
-    ax.set_ylabel("teeth lost")
-    ax.set_title("Simulated step loss against the rate limit")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, loc="center left")
-    fig.tight_layout()
-    fig.savefig(out / "step_loss.png", dpi=110)
-    plt.close(fig)
-    figs["step_loss.png"] = ("Teeth lost in simulation against the rate limit theta_v/T (full-stroke step; "
-                             "full-stroke sine at the stepper's natural frequency), with Eq. 23's limits.")
+    figs["step_loss.png"] = {
+        "boundaries": [(boundary, "paper"), (boundary_printed, "paper-as-printed")],
+        "lines": [(tab, "tabulated theta_v/T", "-"), (eq23, "Eq. 23 (7.76)", ":"),
+                  (eq23_fixed, f"Eq. 23 with 2 x {c_fixed:.3f}", "--"),
+                  (theory.slew_limit(p), "slew limit (paper set)", "-.")]}
     return rows
 
 
-def _bandwidth_rows(figs: dict, out: Path, fast: bool, sims: dict, slips_tabulated: dict) -> list[Claim]:
+def _bandwidth_rows(v: _Valves, figs: dict, sims: dict, slips_tabulated: dict, progress) -> list[Claim]:
     rows = []
-    p, pp = PAPER, PAPER_AS_PRINTED
+    p, pp = v.base, v.printed
     # J_g
     f_print = theory.stepper_natural_frequency(pp) / (2 * math.pi)
     f_fix = theory.stepper_natural_frequency(p) / (2 * math.pi)
     s25_p, s25_pp = sims[("paper", 0.25)], sims[("paper-as-printed", 0.25)]
     s100_p, s100_pp = sims[("paper", 1.0)], sims[("paper-as-printed", 1.0)]
     printed_fails = slips_tabulated["paper-as-printed"] > 0 and slips_tabulated["paper"] == 0
-    (fs_fix, xi_fix), (fs_print, xi_print) = simulated_stepper_resonance([p, pp])
+    (fs_fix, xi_fix), (fs_print, xi_print) = simulated_stepper_resonance([p, pp], v.effects)
     # the simulation must show Eq. 8's natural frequencies, or its J_g verdict means nothing
     sim_consistent = _agrees(fs_fix, f_fix, 0.1) and _agrees(fs_print, f_print, 0.1)
     warn = "" if sim_consistent else (" - WARNING: the simulated f_m disagrees with Eq. 8: the simulation "
@@ -759,7 +696,8 @@ def _bandwidth_rows(figs: dict, out: Path, fast: bool, sims: dict, slips_tabulat
         "3.88 in Eq. 13)",
         {"printed_25_hz": th[("paper", "printed", 0.25)], "printed_100_hz": th[("paper", "printed", 1.0)],
          "printed_fixed13_25_hz": eq14_fixed[0.25], "printed_fixed13_100_hz": eq14_fixed[1.0]}))
-    req = _requirements(fast)
+    progress.update(1)
+    req = _requirements(v)
     for a, key, target in ((0.25, "bandwidth_25", PAPER_VALUES["bandwidth_25_hz"]),
                            (1.0, "bandwidth_100", PAPER_VALUES["bandwidth_100_hz"])):
         sp, spp = sims[("paper", a)], sims[("paper-as-printed", a)]
@@ -788,7 +726,7 @@ def _bandwidth_rows(figs: dict, out: Path, fast: bool, sims: dict, slips_tabulat
              "theory_printed_hz": th[("paper", "printed", a)],
              "theory_as_printed_corrected_hz": th[("paper-as-printed", "corrected", a)],
              "required": r["values"]}))
-    _bode_figure(out, figs, sims)
+    figs["bode.png"] = _bode_figure_data(v, sims)
     return rows
 
 
@@ -819,10 +757,10 @@ def _printed_with_constant(p: ValveParameters, amplitude_frac: float, constant: 
     return brentq(lambda f: gain(f) - _GAIN_3DB, freqs[i[0] - 1], freqs[i[0]])
 
 
-def _requirements(fast: bool) -> dict:
+def _requirements(v: _Valves) -> dict:
     """What single parameter change would give the paper's bandwidths, by the corrected
     theory and by the simulation."""
-    p = PAPER
+    p, fast = v.base, v.fast
     out = {}
     spans = {"h0": (0.4, 6.0), "theta_v": (0.5, 4.0), "J_g": (0.45, 10.0), "T_m": (0.5, 8.0)}
     for a, target in ((0.25, PAPER_VALUES["bandwidth_25_hz"]), (1.0, PAPER_VALUES["bandwidth_100_hz"])):
@@ -836,7 +774,7 @@ def _requirements(fast: bool) -> dict:
         for name, unit, scale in (("h0", "mm", 1e3), ("theta_v", "deg", 180 / math.pi), ("J_g", "kg m^2", 1.0),
                                   ("T_m", "N m", 1.0)):
             v_th = theory.parameter_for_bandwidth(p, a, target, name)
-            sim = simulated_parameter_for_gain(p, a, target, name, spans[name], fast)
+            sim = simulated_parameter_for_gain(p, a, target, name, spans[name], fast, v.effects)
             values[f"{name}_theory"] = v_th
             values[f"{name}_simulation"] = sim["value"]
             values[f"{name}_simulation_slips"] = sim["slips"]
@@ -857,7 +795,7 @@ def _requirements(fast: bool) -> dict:
             # target frequency) and ask what valve is then needed
             theta_v_free = 2 * math.pi * target * a * p.full_stroke * p.T
             q = p.replace(theta_v=theta_v_free)
-            sim = simulated_parameter_for_gain(q, a, target, "h0", spans["h0"], fast)
+            sim = simulated_parameter_for_gain(q, a, target, "h0", spans["h0"], fast, v.effects)
             values["theta_v_lambda1"] = theta_v_free
             values["h0_simulation_with_theta_v_lambda1"] = sim["value"]
             h0_txt = (f"h0 = {sim['value'] * 1e3:.3g} mm (x{sim['value'] / p.h0:.2f}, tau_v = "
@@ -871,7 +809,7 @@ def _requirements(fast: bool) -> dict:
                 from . import frequency
 
                 q_best = q.replace(h0=sim["best_value"])
-                parts = frequency.sweep(q_best, (), [a], [target], progress=False).parts
+                parts = frequency.sweep(q_best, v.effects, [a], [target], progress=False).parts
                 lin = abs(control_response(theory.stepper_model(q_best), target))
                 g_step = 20 * math.log10(abs(parts["stepper"][0]))
                 values["stepper_gain_db_simulated"] = g_step
@@ -883,165 +821,93 @@ def _requirements(fast: bool) -> dict:
     return out
 
 
-def _bode_figure(out: Path, figs: dict, sims: dict) -> None:
-    plt = _plt()
-    fig, (ax_g, ax_p) = plt.subplots(2, 1, figsize=(8, 7.5), sharex=True)
-    colours = {0.25: "C0", 1.0: "C3"}
+def _bode_figure_data(v: _Valves, sims: dict) -> dict:
+    """The simulated dwells of the base valve at 25 % and 100 % and the theory's curves."""
+    curves = {}
     for (name, a), s in sims.items():
         if name != "paper":
             continue
-        c = colours[a]
-        ax_g.semilogx(s.freqs, 20 * np.log10(np.abs(s.response)), "o", color=c, ms=4,
-                      label=f"simulation, {100 * a:g} % stroke")
-        ax_p.semilogx(s.freqs, np.degrees(np.unwrap(np.angle(s.response))), "o", color=c, ms=4)
         f = np.geomspace(s.freqs.min(), s.freqs.max(), 200)
-        for version, style in (("corrected", "--"), ("corrected-discrete", "-"), ("printed", ":")):
+        for version in ("corrected", "corrected-discrete", "printed"):
             fv = f if version != "corrected-discrete" else np.geomspace(f.min(), f.max(), 50)
-            h = theory.predicted_response(PAPER, a, fv, version, mode="pwm")
-            f_plot = fv
-            ax_g.semilogx(f_plot, 20 * np.log10(np.abs(h)), style, color=c, lw=1.2,
-                          label=f"theory {version}, {100 * a:g} %")
-            ax_p.semilogx(f_plot, np.degrees(np.unwrap(np.angle(h))), style, color=c, lw=1.2)
-        target = PAPER_VALUES["bandwidth_25_hz"] if a == 0.25 else PAPER_VALUES["bandwidth_100_hz"]
-        ax_g.plot([target], [-3.0], "*", color=c, ms=12, mec="k", label=f"paper: {target:.0f} Hz at {100 * a:g} %")
-    ax_g.axhline(-3.0, color="grey", lw=0.8)
-    ax_p.axhline(-90.0, color="grey", lw=0.8)
-    ax_g.set_ylim(-30, 5)
-    for ax in (ax_g, ax_p):
-        ax.grid(alpha=0.3, which="both")
-    ax_g.set_ylabel("gain x/(R tan(beta) u) [dB]")
-    ax_p.set_ylabel("phase [deg]")
-    ax_p.set_xlabel("frequency [Hz]")
-    ax_g.set_title("Digital valve, default set: simulation against Eq. 14 (printed) and the corrected theory")
-    ax_g.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(out / "bode.png", dpi=110)
-    plt.close(fig)
-    figs["bode.png"] = ("Frequency response of the default set at 25 % and 100 % stroke: simulated dwells, "
-                        "Eq. 14 as printed and the corrected theory (continuous describing function, and per-sample with "
-                        "the controller's PWM field), with the paper's bandwidths.")
+            curves[(a, version)] = (fv, theory.predicted_response(v.base, a, fv, version, mode="pwm"))
+    return {"sims": {a: s for (name, a), s in sims.items() if name == "paper"}, "theory": curves,
+            "targets": {0.25: PAPER_VALUES["bandwidth_25_hz"], 1.0: PAPER_VALUES["bandwidth_100_hz"]}}
 
 
 # ---------------------------------------------------------------------------
-# the report
+# the audit
 # ---------------------------------------------------------------------------
+#: ticks of the audit's progress bar (its stages, in order of `compute_audit`)
+STAGES = 11
+
+
+@dataclass(frozen=True)
+class Audit:
+    """Every claim, the data of every figure, and what was audited."""
+
+    claims: tuple[Claim, ...]
+    figures: dict                  # figure file name -> the data it is drawn from
+    params: ValveParameters
+    effects: tuple[Effect, ...]
+    fast: bool
+    notes: dict                    # numbers quoted in the report's notes
+    runtime_s: float
+
+
 @dataclass(frozen=True)
 class AuditReport:
     claims: tuple[Claim, ...]
-    figures: dict
+    figures: dict                  # figure file name -> caption
     runtime_s: float
     path: Path
 
 
-def run_audit(out_dir: str | Path, fast: bool = False) -> AuditReport:
-    """Recompute every claim, write audit.md, audit.json and the figures into out_dir."""
-    t_start = time.perf_counter()
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise Valve2dError(f"{out}: cannot create output folder ({exc.strerror})") from None
+def compute_audit(params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (), *, fast: bool = False,
+                  progress: bool = False) -> Audit:
+    """Recompute every claim of the paper (see the module docstring)."""
+    from .progress import progress_bar
     from .simulate import simulate_batch
 
+    t_start = time.perf_counter()
+    effects = tuple(effects)
+    v = _Valves(params, as_printed_twin(params), effects, fast)
     figs: dict = {}
-    steps = simulated_valve_steps()
-    boundary = simulated_step_loss_boundary(PAPER, fast)
-    boundary_printed = simulated_step_loss_boundary(PAPER_AS_PRINTED, fast)
-    tabulated = {}
-    for name, q in (("paper", PAPER), ("paper-as-printed", PAPER_AS_PRINTED)):
-        tabulated[name] = int(sum(r.slip_count for r in simulate_batch(_step_loss_runs(q, [q.theta_v / q.T]))))
-    sims = {(name, a): simulated_bandwidth(q, a, fast)
-            for name, q in (("paper", PAPER), ("paper-as-printed", PAPER_AS_PRINTED)) for a in (0.25, 1.0)}
-    claims = (_k_lambda_rows(figs, out) + _valve_rows(figs, out, steps) + _rate_limiter_rows(figs, out)
-              + _stepper_rows(figs, out, fast, boundary, boundary_printed, tabulated)
-              + _bandwidth_rows(figs, out, fast, sims, tabulated))
-    runtime = time.perf_counter() - t_start
-    path = out / "audit.md"
-    _write_markdown(path, claims, figs, runtime, fast)
-    _write_json(out / "audit.json", claims, runtime, fast)
-    return AuditReport(tuple(claims), figs, runtime, path)
+    with progress_bar(STAGES, "audit", progress, unit="stage") as bar:
+        steps = simulated_valve_steps(base=v.base, effects=effects)
+        bar.update(1)
+        boundary = simulated_step_loss_boundary(v.base, fast, effects)
+        bar.update(1)
+        boundary_printed = simulated_step_loss_boundary(v.printed, fast, effects)
+        bar.update(1)
+        tabulated = {}
+        for name, q in (("paper", v.base), ("paper-as-printed", v.printed)):
+            tabulated[name] = int(sum(r.slip_count for r in
+                                      simulate_batch(_step_loss_runs(q, [q.theta_v / q.T], effects))))
+        bar.update(1)
+        sims = {}
+        for name, q in (("paper", v.base), ("paper-as-printed", v.printed)):
+            for a in (0.25, 1.0):
+                sims[(name, a)] = simulated_bandwidth(q, a, fast, effects)
+                bar.update(1)
+        claims = _k_lambda_rows(v, figs) + _valve_rows(v, figs, steps) + _rate_limiter_rows(v, figs)
+        bar.update(1)
+        claims += _stepper_rows(v, figs, boundary, boundary_printed, tabulated)
+        claims += _bandwidth_rows(v, figs, sims, tabulated, bar)
+        bar.update(1)
+    notes = {"corrected_25_hz": theory.predicted_bandwidth(v.base, 0.25)[0],
+             "corrected_25_sampled_hz": theory.predicted_bandwidth(v.base, 0.25, sampled=True)[0]}
+    return Audit(tuple(claims), figs, params, effects, fast, notes, time.perf_counter() - t_start)
 
 
-def _cell(text: str) -> str:
-    return str(text).replace("|", "\\|").replace("\n", " ")
+def run_audit(out_dir: str | Path, params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (), *,
+              fast: bool = False, progress: bool = False) -> AuditReport:
+    """Recompute every claim and write audit.md, audit.json and the figures into out_dir
+    (created if missing)."""
+    from .io import prepare_output_dir
+    from .report.audit import write_report
 
-
-def _write_markdown(path: Path, claims, figs, runtime: float, fast: bool) -> None:
-    counts = {v: sum(c.verdict == v for c in claims) for v in VERDICTS}
-    lines = [
-        "# Audit of the paper's numeric claims",
-        "",
-        "Ruan, Ukrainetz & Burton, the 2D digital servo valve. Every recomputed number below was computed "
-        "when this report was written, from valve2d's own laws, linear theory, describing function and "
-        "simulation (default parameter set `paper`, and `paper-as-printed` where stated); the paper's "
-        "values are quoted as printed.",
-        "",
-        "Verdicts: **holds** (agrees), **misprint** (cannot be right as printed; a one-symbol repair makes it "
-        "consistent), **wrong** (disagrees with the paper's own equations or data), **unverifiable** "
-        "(an experimental value the model of record does not reproduce and the paper's data do not decide).",
-        "",
-        "Summary: " + ", ".join(f"{counts[v]} {v}" for v in VERDICTS) + ".",
-        "",
-        "| # | claim | source | paper | recomputed | verdict | how computed |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for i, c in enumerate(claims, 1):
-        lines.append(f"| {i} | {_cell(c.claim)} | {_cell(c.source)} | {_cell(c.paper)} | {_cell(c.recomputed)} "
-                     f"| **{c.verdict}** | {_cell(c.how)} |")
-    lines += ["", "## Figures", ""]
-    for name, caption in figs.items():
-        lines += [f"![{name}]({name})", "", f"*{caption}*", ""]
-    lines += [
-        "## Notes",
-        "",
-        "* The rate limiter's describing function is exact (closed-form first harmonic of the sine and ramp "
-        "pieces, the catch-up phase solved numerically; a pure triangle of amplitude pi S/(2 w) from "
-        f"lambda = sqrt(1 + pi^2/4) = {df.TRIANGLE_ONSET_LAMBDA:.4f} on, gain 4/(pi lambda), phase "
-        "-acos(pi/(2 lambda))). The per-sample version is the controller's own rate limiter and hold.",
-        "* Eq. 14's discrete-control form G(jw) - G(j(w + 2 pi/T)) is available (`theory.predicted_response("
-        f"sampled=True)`); it moves the corrected 25 % bandwidth from "
-        f"{theory.predicted_bandwidth(PAPER, 0.25)[0]:.1f} Hz to "
-        f"{theory.predicted_bandwidth(PAPER, 0.25, sampled=True)[0]:.1f} Hz.",
-        "* The simulation's bridge, stepper and controller follow docs/physics.md; agreement of its valve step with "
-        "the first-principles tau_v checks the linearisation, not the real valve.",
-        "",
-        f"Computed in {runtime:.1f} s{' (fast mode: coarser simulated searches)' if fast else ''}.",
-        "",
-    ]
-    path.write_text("\n".join(lines))
-
-
-def _jsonable(v):
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, (float, np.floating)):
-        return float(v) if math.isfinite(v) else None
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, np.bool_):
-        return bool(v)
-    return v
-
-
-def _write_json(path: Path, claims, runtime: float, fast: bool) -> None:
-    data = {"runtime_s": runtime, "fast": fast, "claims": [_jsonable(asdict(c)) for c in claims]}
-    path.write_text(json.dumps(data, indent=2))
-
-
-# ---------------------------------------------------------------------------
-# CLI
-# ---------------------------------------------------------------------------
-def configure_parser(p) -> None:
-    p.add_argument("--out", default="audit", metavar="DIR", help="output folder (default: audit)")
-    p.add_argument("--fast", action="store_true",
-                   help="coarser simulated searches (same claims and verdicts, less resolved numbers)")
-
-
-def run(args) -> int:
-    report = run_audit(args.out, fast=args.fast)
-    counts = {v: sum(c.verdict == v for c in report.claims) for v in VERDICTS}
-    print(f"wrote {report.path} ({len(report.claims)} claims: "
-          + ", ".join(f"{counts[v]} {v}" for v in VERDICTS) + f"; {report.runtime_s:.1f} s)")
-    return 0
+    t_start = time.perf_counter()
+    out = prepare_output_dir(out_dir)
+    audit = compute_audit(params, effects, fast=fast, progress=progress)
+    return write_report(audit, out, t_start)

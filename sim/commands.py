@@ -11,6 +11,8 @@ import numpy as np
 
 from .errors import Valve2dError
 
+__all__ = ["Sine", "Step", "Chirp", "Sampled", "check_amplitude", "check_frequency"]
+
 
 @dataclass(frozen=True)
 class Sine:
@@ -59,10 +61,13 @@ class Sampled:
         return np.interp(np.asarray(t), self.t, self.u)
 
 
-def check_amplitude(frac: float, what: str = "amplitude") -> float:
-    if not np.isfinite(frac) or not (0.0 < frac <= 1.0):
-        raise Valve2dError(f"{what} = {frac} must be a fraction of full stroke in (0, 1]")
-    return float(frac)
+def check_amplitude(frac: float, what: str = "amplitude", stroke: float | None = None) -> float:
+    """An amplitude as a fraction of the full stroke, in (0, 1]: the one rule of
+    `scale.check_command_fraction` (beyond the stroke is refused, never clipped)."""
+    from .parameters import PAPER
+    from .scale import check_command_fraction
+
+    return check_command_fraction(float(frac), PAPER.full_stroke if stroke is None else stroke, what)
 
 
 def check_frequency(f: float, nyquist: float, what: str = "frequency") -> float:

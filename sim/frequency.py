@@ -42,14 +42,14 @@ teeth the stepper lost during the whole run (transient included).
 All points of a sweep go to `simulate_batch` at once; their durations are
 rounded up to a common ladder so that many runs share a step count and are
 batched together on all cores.
+
+This module computes; `sim/report/bode.py` writes the CSV and the figures and
+`sim/cli/bode.py` is the command line (`valve2d bode`).
 """
 from __future__ import annotations
 
-import csv
 import math
-import sys
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -60,7 +60,30 @@ from .effects import Effect
 from .errors import Valve2dError
 from .model import DEFAULT_TIMESTEP_S, EXPERIMENTS
 from .parameters import PAPER, ValveParameters
+from .progress import progress_bar
 from .simulate import Run, simulate_batch
+
+__all__ = ["DEFAULT_AMPLITUDES", "DEFAULT_POINTS", "DEFAULT_F_MIN_HZ", "DEFAULT_F_MAX_NYQUIST_FRACTION",
+           "PAPER_BANDWIDTHS_HZ", "PARTS", "PART_MEANING", "Dwell", "plan_dwell", "harmonics_least_squares",
+           "piecewise_constant_harmonic", "SweepResult", "log_frequencies", "default_frequencies", "settle_time",
+           "plan_runs", "analyse", "sweep", "first_crossing_log", "bandwidth", "theory_response",
+           "theory_bandwidth", "bandwidth_table"]
+
+#: names that moved out of this module, still importable from it
+_MOVED = {
+    "write_csv": "valve2d.sim.report.bode", "plot_bode": "valve2d.sim.report.bode",
+    "plot_bandwidth": "valve2d.sim.report.bode", "format_table": "valve2d.sim.report.bode",
+    "parse_number_list": "valve2d.sim.cli.options", "parse_amplitudes": "valve2d.sim.cli.options",
+    "parse_frequencies": "valve2d.sim.cli.options", "prepare_output_dir": "valve2d.sim.io",
+}
+
+
+def __getattr__(name):
+    if name in _MOVED:
+        import importlib
+
+        return getattr(importlib.import_module(_MOVED[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 DEFAULT_AMPLITUDES = (0.10, 0.25, 0.50, 1.00)
 DEFAULT_POINTS = 30
@@ -245,11 +268,16 @@ class SweepResult:
         return cols
 
 
+def log_frequencies(params: ValveParameters, points: int, f_min_hz: float, nyquist_fraction: float) -> np.ndarray:
+    """`points` log-spaced frequencies from f_min (at most 0.05 of the Nyquist frequency
+    1/(2T)) to `nyquist_fraction` of it [Hz]: the default grid of every sweep."""
+    nyquist = 0.5 / params.T
+    return np.geomspace(min(f_min_hz, 0.05 * nyquist), nyquist_fraction * nyquist, points)
+
+
 def default_frequencies(params: ValveParameters = PAPER, points: int = DEFAULT_POINTS) -> np.ndarray:
     """`points` log-spaced frequencies from 5 Hz to 0.95 of the Nyquist frequency 1/(2T)."""
-    nyquist = 0.5 / params.T
-    f_max = DEFAULT_F_MAX_NYQUIST_FRACTION * nyquist
-    return np.geomspace(min(DEFAULT_F_MIN_HZ, 0.05 * nyquist), f_max, points)
+    return log_frequencies(params, points, DEFAULT_F_MIN_HZ, DEFAULT_F_MAX_NYQUIST_FRACTION)
 
 
 def _validated(params, amplitudes, freqs_hz, experiment, dt):
@@ -261,7 +289,7 @@ def _validated(params, amplitudes, freqs_hz, experiment, dt):
             value = float(a)
         except (TypeError, ValueError):
             raise Valve2dError(f"amplitude {a!r} is not a number") from None
-        amps.append(check_amplitude(value, "amplitude"))
+        amps.append(check_amplitude(value, "amplitude", params.full_stroke))
     freqs = []
     nyquist = 0.5 / params.T
     for f in np.atleast_1d(np.asarray(freqs_hz, dtype=object)).tolist():
@@ -383,9 +411,9 @@ def analyse(results, meta, params: ValveParameters, effects, experiment: str, mo
 
 
 def sweep(params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (),
-          amplitudes=DEFAULT_AMPLITUDES, freqs_hz=None, experiment: str = "digital",
+          amplitudes=DEFAULT_AMPLITUDES, freqs_hz=None, *, experiment: str = "digital",
           mode: str = "pwm", dt: float | None = None, progress: bool = True,
-          nthread: int | None = None) -> SweepResult:
+          nthread: int | None = None, plan=None) -> SweepResult:
     """Sine-dwell frequency response of the nonlinear simulation.
 
     Parameters
@@ -407,16 +435,16 @@ def sweep(params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (),
         Show a tqdm progress bar (one tick per run).
     nthread : int, optional
         Rollout threads (default: all cores).
+    plan : tuple, optional
+        `plan_runs(...)` of these same arguments, if already made (the CLI makes it
+        first, to check the memory the sweep needs before it starts).
 
     Returns
     -------
     SweepResult
     """
-    runs, meta, h = plan_runs(params, effects, amplitudes, freqs_hz, experiment, mode, dt)
-    from tqdm import tqdm
-
-    with tqdm(total=len(runs), desc=f"bode ({experiment})", unit="run", disable=not progress,
-              file=sys.stderr, leave=False) as bar:
+    runs, meta, h = plan or plan_runs(params, effects, amplitudes, freqs_hz, experiment, mode, dt)
+    with progress_bar(len(runs), f"bode ({experiment})", progress) as bar:
         results = simulate_batch(runs, nthread=nthread, progress=bar)
     return analyse(results, meta, params, effects, experiment, mode, h)
 
@@ -424,7 +452,7 @@ def sweep(params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (),
 # ---------------------------------------------------------------------------
 # bandwidth
 # ---------------------------------------------------------------------------
-def _first_crossing_log(freqs: np.ndarray, values: np.ndarray, level: float) -> float:
+def first_crossing_log(freqs: np.ndarray, values: np.ndarray, level: float) -> float:
     """First frequency where `values` falls below `level`, by linear interpolation
     in log f between the bracketing points; NaN if it never does or already
     starts below."""
@@ -442,8 +470,11 @@ def bandwidth(result: SweepResult, amplitude: float) -> tuple[float, float]:
     in log f; NaN where the sweep does not reach it (or starts beyond it)."""
     idx = result.indices(amplitude)
     f = result.frequency_hz[idx]
-    return (_first_crossing_log(f, result.gain_db[idx], -3.0),
-            _first_crossing_log(f, result.phase_deg[idx], -90.0))
+    return (first_crossing_log(f, result.gain_db[idx], -3.0),
+            first_crossing_log(f, result.phase_deg[idx], -90.0))
+
+
+_first_crossing_log = first_crossing_log     # the name before 0.2
 
 
 # ---------------------------------------------------------------------------
@@ -484,75 +515,9 @@ def theory_bandwidth(params: ValveParameters, amplitude: float, version: str,
     return theory.predicted_bandwidth(params, amplitude, version)
 
 
-# ---------------------------------------------------------------------------
-# outputs
-# ---------------------------------------------------------------------------
-def write_csv(result: SweepResult, path: str | Path) -> Path:
-    path = Path(path)
-    cols = result.columns()
-    names = list(cols)
-    try:
-        with path.open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(names)
-            for i in range(len(result.frequency_hz)):
-                row = []
-                for name in names:
-                    v = cols[name][i]
-                    row.append(int(v) if name in ("slips", "periods") else f"{float(v):.8g}")
-                w.writerow(row)
-    except OSError as exc:
-        raise Valve2dError(f"{path}: cannot write ({exc.strerror})") from None
-    return path
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def plot_bode(result: SweepResult, path: str | Path) -> Path:
-    """Gain and phase against frequency, one curve per amplitude, theory dashed."""
-    plt = _plt()
-    fig, (ax_g, ax_p) = plt.subplots(2, 1, figsize=(8, 7.5), sharex=True)
-    f_fine = np.geomspace(result.frequency_hz.min(), result.frequency_hz.max(), 300)
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for k, a in enumerate(result.amplitudes):
-        c = colours[k % len(colours)]
-        idx = result.indices(a)
-        f = result.frequency_hz[idx]
-        ax_g.semilogx(f, result.gain_db[idx], "o-", color=c, ms=3.5, lw=1.4,
-                      label=f"simulation, {100 * a:g} % stroke")
-        ax_p.semilogx(f, result.phase_deg[idx], "o-", color=c, ms=3.5, lw=1.4)
-        for version, style in (("corrected", "--"), ("printed", ":")):
-            h = theory_response(result, a, f_fine, version, result.experiment)
-            if h is None:
-                continue
-            ax_g.semilogx(f_fine, 20 * np.log10(np.abs(h)), style, color=c, lw=1,
-                          label=f"theory ({version}), {100 * a:g} %")
-            ax_p.semilogx(f_fine, np.degrees(np.unwrap(np.angle(h))), style, color=c, lw=1)
-    for ax in (ax_g, ax_p):
-        ax.grid(True, which="both", alpha=0.3)
-    ax_g.axhline(-3.0, color="grey", lw=0.8)
-    ax_p.axhline(-90.0, color="grey", lw=0.8)
-    ax_g.set_ylabel("gain x / (R tan(beta) u) [dB]")
-    ax_p.set_ylabel("phase [deg]")
-    ax_p.set_xlabel("frequency [Hz]")
-    ax_g.set_ylim(bottom=max(ax_g.get_ylim()[0], -40))
-    what = "digital valve u -> x" if result.experiment == "digital" else "2D valve theta -> x (imposed rotation)"
-    ax_g.set_title(f"Frequency response, {what} ({result.mode if result.experiment == 'digital' else 'Fig. 4 rig'})")
-    ax_g.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
-
-
 def bandwidth_table(result: SweepResult) -> list[dict]:
+    """Per amplitude: simulated f_-3dB and f_-90deg [Hz], the corrected and printed
+    theory's, and the teeth lost over its dwells."""
     rows = []
     for a in result.amplitudes:
         f3, f90 = bandwidth(result, a)
@@ -564,150 +529,3 @@ def bandwidth_table(result: SweepResult) -> list[dict]:
                      "printed_f3db_hz": p3, "printed_f90deg_hz": p90,
                      "slips": int(result.slips[idx].sum())})
     return rows
-
-
-def plot_bandwidth(result: SweepResult, path: str | Path) -> Path:
-    """f_-3dB against amplitude: simulation, corrected and printed theory, the paper's points."""
-    plt = _plt()
-    rows = bandwidth_table(result)
-    fig, ax = plt.subplots(figsize=(7, 5))
-    amps = np.array([r["amplitude_frac"] for r in rows])
-    ax.plot(100 * amps, [r["sim_f3db_hz"] for r in rows], "o-", lw=1.6, label="simulation (-3 dB)")
-    ax.plot(100 * amps, [r["sim_f90deg_hz"] for r in rows], "s-", lw=1, ms=4, alpha=0.7,
-            label="simulation (-90 deg)")
-    fine = np.geomspace(max(0.02, 0.5 * amps.min()), 1.0, 12)
-    for version, style in (("corrected", "--"), ("printed", ":")):
-        vals = [theory_bandwidth(result.params, a, version, result.experiment)[0] for a in fine]
-        if np.all(np.isnan(vals)):
-            continue
-        ax.plot(100 * fine, vals, style, lw=1.2, label=f"theory ({version}), -3 dB")
-    if result.experiment == "digital":
-        pa, pf = zip(*PAPER_BANDWIDTHS_HZ)
-        ax.plot(100 * np.array(pa), pf, "k*", ms=12, label="paper (reported)")
-        try:
-            from .theory import rate_limit_ceiling_deg_hz
-
-            ceiling = rate_limit_ceiling_deg_hz(result.params)
-            stroke_deg = math.degrees(result.params.full_stroke)
-            ax.plot(100 * fine, ceiling / (fine * stroke_deg), color="grey", lw=0.8,
-                    label=f"rate-limit ceiling f A = {ceiling:.0f} deg Hz")
-        except ImportError:
-            pass
-    ax.set_xlabel("amplitude [% of full stroke]")
-    ax.set_ylabel("bandwidth [Hz]")
-    ax.set_yscale("log")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("Bandwidth against amplitude")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
-
-
-def format_table(rows: list[dict]) -> str:
-    def fmt(v):
-        return "n/a" if v is None or not math.isfinite(v) else f"{v:.1f}"
-
-    lines = ["| amplitude [% stroke] | sim f_-3dB [Hz] | sim f_-90deg [Hz] | corrected theory f_-3dB [Hz] "
-             "| printed theory f_-3dB [Hz] | slips |",
-             "|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {100 * r['amplitude_frac']:g} | {fmt(r['sim_f3db_hz'])} | {fmt(r['sim_f90deg_hz'])} "
-                     f"| {fmt(r['corrected_f3db_hz'])} | {fmt(r['printed_f3db_hz'])} | {r['slips']} |")
-    return "\n".join(lines)
-
-
-# ---------------------------------------------------------------------------
-# CLI: valve2d bode
-# ---------------------------------------------------------------------------
-def parse_number_list(text: str, option: str, empty: str) -> list[float]:
-    """'a,b,c' -> [a, b, c] for a CLI option; `empty` says what an empty list means."""
-    items = [s.strip() for s in str(text).split(",") if s.strip()]
-    if not items:
-        raise Valve2dError(f"{option}: {empty}")
-    out = []
-    for s in items:
-        try:
-            out.append(float(s))
-        except ValueError:
-            raise Valve2dError(f"{option}: '{s}' is not a number") from None
-    return out
-
-
-def parse_amplitudes(text: str) -> list[float]:
-    return [check_amplitude(value, "--amplitudes: amplitude")
-            for value in parse_number_list(text, "--amplitudes", "empty sweep, give e.g. 0.1,0.25,0.5,1")]
-
-
-def parse_frequencies(text: str, params: ValveParameters) -> np.ndarray:
-    """'F0:F1:N' -> N log-spaced frequencies from F0 to F1 [Hz]."""
-    fields_ = str(text).split(":")
-    if len(fields_) != 3:
-        raise Valve2dError(f"--freqs expects F0:F1:N (Hz, Hz, number of points), got '{text}'")
-    try:
-        f0, f1 = float(fields_[0]), float(fields_[1])
-    except ValueError:
-        raise Valve2dError(f"--freqs: '{text}': F0 and F1 must be numbers [Hz]") from None
-    try:
-        n = int(fields_[2])
-    except ValueError:
-        raise Valve2dError(f"--freqs: '{text}': N must be a whole number of points") from None
-    if n < 1:
-        raise Valve2dError(f"--freqs: empty sweep (N = {n} points)")
-    nyquist = 0.5 / params.T
-    check_frequency(f0, nyquist, "--freqs: F0")
-    check_frequency(f1, nyquist, "--freqs: F1")
-    return np.geomspace(f0, f1, n)
-
-
-def prepare_output_dir(path: str | Path) -> Path:
-    """Create the output folder and make sure it can be written to."""
-    out = Path(path)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".valve2d_write_test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise Valve2dError(f"{out}: cannot write to the output folder ({exc.strerror})") from None
-    return out
-
-
-def configure_parser(p) -> None:
-    from .simulate_cli import add_valve_arguments
-
-    p.add_argument("--amplitudes", default=",".join(f"{a:g}" for a in DEFAULT_AMPLITUDES),
-                   help="comma-separated amplitudes, fractions of full stroke (default 0.1,0.25,0.5,1)")
-    p.add_argument("--freqs", default=None, metavar="F0:F1:N",
-                   help="N log-spaced frequencies from F0 to F1 Hz (default 5 Hz to 0.95/(2T), 30 points)")
-    p.add_argument("--experiment", default="digital", choices=list(EXPERIMENTS),
-                   help="digital: u -> controller -> valve; valve: spool rotation imposed (paper Fig. 4)")
-    add_valve_arguments(p)
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (CSV, Bode and bandwidth plots)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
-def run(args) -> int:
-    from .simulate_cli import valve_from_args
-
-    params, effects = valve_from_args(args)
-    amps = parse_amplitudes(args.amplitudes)
-    freqs = default_frequencies(params) if args.freqs is None else parse_frequencies(args.freqs, params)
-    out = prepare_output_dir(args.out)
-    result = sweep(params, effects, amps, freqs, args.experiment, args.mode, args.dt,
-                   progress=not args.no_progress)
-    csv_path = write_csv(result, out / "bode.csv")
-    plot_bode(result, out / "bode.png")
-    plot_bandwidth(result, out / "bandwidth.png")
-    rows = bandwidth_table(result)
-    print(format_table(rows))
-    if result.experiment == "digital":
-        print("paper (reported): " + ", ".join(f"{f:g} Hz at {100 * a:g} %" for a, f in PAPER_BANDWIDTHS_HZ))
-    total_slips = int(result.slips.sum())
-    if total_slips:
-        print(f"valve2d: warning: the stepper lost steps in {int((result.slips > 0).sum())} of "
-              f"{len(result.slips)} dwells ({total_slips} teeth in all)", file=sys.stderr)
-    print(f"wrote {csv_path}, {out / 'bode.png'}, {out / 'bandwidth.png'} "
-          f"({len(result.frequency_hz)} dwells)")
-    return 0

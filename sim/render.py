@@ -43,7 +43,12 @@ import numpy as np  # noqa: E402
 from PIL import Image, ImageDraw, ImageFont  # noqa: E402
 
 from .errors import Valve2dError  # noqa: E402
+from .io import check_output_file, commit, stage  # noqa: E402
 from .model import build_model  # noqa: E402
+
+__all__ = ["MotionScales", "ValveState", "motion_scales", "fastest_motion_frequency", "slow_motion_factor",
+           "frame_times", "state_at", "render_video", "render_frame", "render_snapshot_strip", "check_video_path",
+           "VIDEO_SUFFIXES"]
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 DEFAULT_WIDTH_PX = 960
@@ -438,16 +443,11 @@ def _check_size(width, height, even: bool) -> tuple[int, int]:
     return width, height
 
 
-def _check_writable(path: Path, what: str) -> None:
-    parent = path.parent
-    if not parent.exists():
-        raise Valve2dError(f"cannot write {what} {path}: directory {parent} does not exist")
-    if not parent.is_dir():
-        raise Valve2dError(f"cannot write {what} {path}: {parent} is not a directory")
-    if path.is_dir():
-        raise Valve2dError(f"cannot write {what} {path}: it is a directory")
-    if not os.access(parent, os.W_OK):
-        raise Valve2dError(f"cannot write {what} {path}: directory {parent} is not writable")
+def check_video_path(path) -> Path:
+    """Refuse, before any work, a video path that could not be written (suffix, folder)."""
+    path = Path(path)
+    _video_suffix(path)
+    return check_output_file(path, "video")
 
 
 def _video_suffix(path: Path) -> str:
@@ -536,9 +536,8 @@ def render_video(result, path, fps: float = 30, slow_motion: float | None = None
         e.g. "25 frames, 30 fps, motion shown x16 (axial and rotation), slow
         motion x20: 40 ms of valve time shown in 0.833 s".
     """
-    path = Path(path)
-    suffix = _video_suffix(path)
-    _check_writable(path, "video")
+    path = check_video_path(path)
+    suffix = path.suffix.lower()
     if not (math.isfinite(fps) and fps > 0):
         raise Valve2dError(f"fps = {fps} must be a positive number")
     if slow_motion is not None and not (math.isfinite(slow_motion) and slow_motion > 0):
@@ -554,15 +553,18 @@ def render_video(result, path, fps: float = 30, slow_motion: float | None = None
 
     with _ValveScene(result, width, height, camera) as scene:
         overlay = _Overlay(result, scene, scales, width, height, slow, fps)
-        try:
-            writer = (_Mp4Writer(path, width, height, fps) if suffix == ".mp4"
-                      else _GifWriter(path, fps, overlay.colours()))
-            for t in times:
-                state = state_at(result, t)
-                writer.add(overlay.apply(scene.render(state, scales), state))
-            writer.close()
-        except OSError as err:
-            raise Valve2dError(f"cannot write video {path}: {err}") from None
+
+        def write(tmp):
+            writer = (_Mp4Writer(tmp, width, height, fps) if suffix == ".mp4"
+                      else _GifWriter(tmp, fps, overlay.colours()))
+            try:
+                for t in times:
+                    state = state_at(result, t)
+                    writer.add(overlay.apply(scene.render(state, scales), state))
+            finally:
+                writer.close()
+
+        commit(stage(path, write))          # atomic: an interrupted render leaves the old video
         note = scene.note
     info = (f"{len(times)} frames, {fps:g} fps, {_scale_text(scales)}, slow motion x{slow:g}: "
             f"{_fmt_duration(duration)} of valve time shown in {_fmt_duration(len(times) / fps)}")
@@ -588,10 +590,7 @@ def _time_of(result, index_or_time) -> float:
 
 
 def _save_png(image: np.ndarray, path: Path) -> None:
-    try:
-        Image.fromarray(image).save(path, format="PNG")
-    except OSError as err:
-        raise Valve2dError(f"cannot write picture {path}: {err}") from None
+    commit(stage(path, lambda tmp: Image.fromarray(image).save(tmp, format="PNG")))
 
 
 def render_frame(result, index_or_time, path_png, axial_scale: float | None = None,
@@ -603,8 +602,7 @@ def render_frame(result, index_or_time, path_png, axial_scale: float | None = No
     time in seconds. The magnification is that of the whole run
     (`motion_scales`), so a still and the video agree. Returns a short info string.
     """
-    path = Path(path_png)
-    _check_writable(path, "picture")
+    path = check_output_file(path_png, "picture")
     width, height = _check_size(width, height, even=False)
     t = _time_of(result, index_or_time)
     scales = motion_scales(result, axial_scale, rotation_scale)
@@ -626,8 +624,7 @@ def render_snapshot_strip(result, times, path_png, axial_scale: float | None = N
     Each panel is labelled with its t, theta and x; the common magnification is
     written in a band above the panels. Returns a short info string.
     """
-    path = Path(path_png)
-    _check_writable(path, "picture")
+    path = check_output_file(path_png, "picture")
     panel_width, panel_height = _check_size(panel_width, panel_height, even=False)
     times = [_time_of(result, float(t)) for t in np.atleast_1d(np.asarray(times, dtype=float))]
     if not times:

@@ -37,30 +37,49 @@ the frequency-dependent version, drawn as a curve on the map:
 
 A third, independent limit is the rotor's synchronous slew rate T_m/(B_r + B_s)
 (docs/physics.md section 2): a command ramping faster than that cannot be followed.
+
+This module computes; `sim/report/steploss.py` writes the CSV, the figure and the
+summary table, and `sim/cli/steploss.py` is the command line (`valve2d steploss`).
 """
 from __future__ import annotations
 
-import csv
 import math
-import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from .commands import Sine, check_amplitude, check_frequency
 from .effects import Effect
 from .errors import Valve2dError
-from .frequency import _ladder, parse_number_list, prepare_output_dir
+from .frequency import _ladder, log_frequencies
 from .model import DEFAULT_TIMESTEP_S
 from .parameters import PAPER, ValveParameters
+from .progress import progress_bar
 from .simulate import Run, simulate_batch
 from .theory import slew_limit, stepper_damping_ratio, stepper_natural_frequency
+
+__all__ = ["DEFAULT_AMPLITUDES", "DEFAULT_RATE_FACTORS", "DEFAULT_POINTS", "DEFAULT_F_MIN_HZ",
+           "DEFAULT_F_MAX_NYQUIST_FRACTION", "EQ13_CONSTANT_PRINTED", "eq13_constant", "eq23_rate_bound",
+           "eq22_critical_amplitude", "eq21_critical_amplitude", "StepLossMap", "default_frequencies",
+           "plan_map", "step_loss_map", "summary", "slew_limit"]
+
+#: names that moved out of this module, still importable from it
+_MOVED = {"format_summary": "valve2d.sim.report.steploss", "write_csv": "valve2d.sim.report.steploss",
+          "plot_map": "valve2d.sim.report.steploss"}
+
+
+def __getattr__(name):
+    if name in _MOVED:
+        import importlib
+
+        return getattr(importlib.import_module(_MOVED[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 DEFAULT_AMPLITUDES = (0.10, 0.25, 0.40, 0.55, 0.70, 0.85, 1.00)
 DEFAULT_RATE_FACTORS = (1.0, 2.0, 4.0, 8.0)
 DEFAULT_POINTS = 14
 DEFAULT_F_MIN_HZ = 20.0
+DEFAULT_F_MAX_NYQUIST_FRACTION = 0.9
 MIN_DWELL_S = 0.030          # each dwell lasts at least this ...
 MIN_DWELL_PERIODS = 6        # ... and this many periods
 START_UP_S = 0.010           # slips after max(this, one period) are steady-state slips
@@ -171,8 +190,8 @@ class StepLossMap:
 
 
 def default_frequencies(params: ValveParameters = PAPER, points: int = DEFAULT_POINTS) -> np.ndarray:
-    nyquist = 0.5 / params.T
-    return np.geomspace(min(DEFAULT_F_MIN_HZ, 0.05 * nyquist), 0.9 * nyquist, points)
+    """`points` log-spaced frequencies from 20 Hz to 0.9 of the Nyquist frequency 1/(2T)."""
+    return log_frequencies(params, points, DEFAULT_F_MIN_HZ, DEFAULT_F_MAX_NYQUIST_FRACTION)
 
 
 def _numbers(values, what: str) -> list[float]:
@@ -185,10 +204,44 @@ def _numbers(values, what: str) -> list[float]:
     return out
 
 
+def plan_map(params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (),
+             amplitudes=DEFAULT_AMPLITUDES, freqs_hz=None, rate_factors=DEFAULT_RATE_FACTORS,
+             mode: str = "pwm", dt: float | None = None):
+    """The validated runs of a map: (runs, [(rate factor, rate limit, amplitude, frequency,
+    duration)], dt)."""
+    freqs_hz = default_frequencies(params) if freqs_hz is None else freqs_hz
+    stroke = params.full_stroke
+    amps = sorted({check_amplitude(a, "amplitude", stroke) for a in _numbers(amplitudes, "amplitude")})
+    nyquist = 0.5 / params.T
+    freqs = sorted({check_frequency(f, nyquist, "frequency") for f in _numbers(freqs_hz, "frequency")})
+    factors = sorted(set(_numbers(rate_factors, "rate factor")))
+    for k in factors:
+        if not (math.isfinite(k) and k > 0):
+            raise Valve2dError(f"rate factor {k:g} must be a positive number")
+    if not amps or not freqs or not factors:
+        what = "amplitudes" if not amps else "frequencies" if not freqs else "rate factors"
+        raise Valve2dError(f"empty step-loss map: no {what} given")
+    h = DEFAULT_TIMESTEP_S if dt is None else float(dt)
+    runs, meta = [], []
+    for k in factors:
+        try:
+            pk = params.replace(theta_v=params.theta_v * k)
+        except Valve2dError as exc:
+            raise Valve2dError(f"rate factor {k:g}: {exc}") from None
+        for a in amps:
+            for f in freqs:
+                samples = _ladder(math.ceil(max(MIN_DWELL_S, MIN_DWELL_PERIODS / f) / params.T - 1e-9))
+                duration = samples * params.T
+                runs.append(Run(Sine(a * stroke, f), duration, pk, tuple(effects), "digital", mode, h,
+                                label=f"steploss x{k:g} rate, {a:g} stroke, {f:.4g} Hz"))
+                meta.append((k, pk.theta_v / pk.T, a, f, duration))
+    return runs, meta, h
+
+
 def step_loss_map(params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (),
                   amplitudes=DEFAULT_AMPLITUDES, freqs_hz=None, rate_factors=DEFAULT_RATE_FACTORS,
-                  mode: str = "pwm", dt: float | None = None, progress: bool = True,
-                  nthread: int | None = None) -> StepLossMap:
+                  *, mode: str = "pwm", dt: float | None = None, progress: bool = True,
+                  nthread: int | None = None, plan=None) -> StepLossMap:
     """Simulate the sine dwells of the map, all batched in one `simulate_batch`.
 
     Parameters
@@ -203,37 +256,15 @@ def step_loss_map(params: ValveParameters = PAPER, effects: tuple[Effect, ...] =
     mode : {"pwm", "smooth"}
     dt : float, optional
         Integration timestep [s] (default 25 us).
+    progress : bool
+        A progress bar on stderr (one tick per dwell).
+    nthread : int, optional
+        Rollout threads (default: all cores).
+    plan : tuple, optional
+        `plan_map(...)` of these same arguments, if already made.
     """
-    freqs_hz = default_frequencies(params) if freqs_hz is None else freqs_hz
-    amps = sorted({check_amplitude(a, "amplitude") for a in _numbers(amplitudes, "amplitude")})
-    nyquist = 0.5 / params.T
-    freqs = sorted({check_frequency(f, nyquist, "frequency") for f in _numbers(freqs_hz, "frequency")})
-    factors = sorted(set(_numbers(rate_factors, "rate factor")))
-    for k in factors:
-        if not (math.isfinite(k) and k > 0):
-            raise Valve2dError(f"rate factor {k:g} must be a positive number")
-    if not amps or not freqs or not factors:
-        what = "amplitudes" if not amps else "frequencies" if not freqs else "rate factors"
-        raise Valve2dError(f"empty step-loss map: no {what} given")
-    h = DEFAULT_TIMESTEP_S if dt is None else float(dt)
-    stroke = params.full_stroke
-    runs, meta = [], []
-    for k in factors:
-        try:
-            pk = params.replace(theta_v=params.theta_v * k)
-        except Valve2dError as exc:
-            raise Valve2dError(f"rate factor {k:g}: {exc}") from None
-        for a in amps:
-            for f in freqs:
-                samples = _ladder(math.ceil(max(MIN_DWELL_S, MIN_DWELL_PERIODS / f) / params.T - 1e-9))
-                duration = samples * params.T
-                runs.append(Run(Sine(a * stroke, f), duration, pk, tuple(effects), "digital", mode, h,
-                                label=f"steploss x{k:g} rate, {a:g} stroke, {f:.4g} Hz"))
-                meta.append((k, pk.theta_v / pk.T, a, f, duration))
-    from tqdm import tqdm
-
-    with tqdm(total=len(runs), desc="steploss", unit="run", disable=not progress,
-              file=sys.stderr, leave=False) as bar:
+    runs, meta, h = plan or plan_map(params, effects, amplitudes, freqs_hz, rate_factors, mode, dt)
+    with progress_bar(len(runs), "steploss", progress) as bar:
         results = simulate_batch(runs, nthread=nthread, progress=bar)
     first, steady = [], []
     for r, m in zip(results, meta):
@@ -250,7 +281,7 @@ def step_loss_map(params: ValveParameters = PAPER, effects: tuple[Effect, ...] =
 
 
 # ---------------------------------------------------------------------------
-# summary, CSV, figure
+# summary
 # ---------------------------------------------------------------------------
 def summary(result: StepLossMap) -> list[dict]:
     """Per rate factor: slipped dwells, the smallest slipping amplitude, the bounds."""
@@ -275,165 +306,3 @@ def summary(result: StepLossMap) -> list[dict]:
             "below_slew_limit": rate < slew_limit(p),
         })
     return rows
-
-
-def format_summary(result: StepLossMap) -> str:
-    p = result.params
-
-    def frac(v):
-        return "none" if not math.isfinite(v) else f"{100 * v:.0f} %"
-
-    lines = [
-        f"Eq. 23 rate bound: corrected (c = {eq13_constant('corrected'):.3f}) "
-        f"{eq23_rate_bound(p, 'corrected'):.1f} rad/s, printed (c = 3.88) {eq23_rate_bound(p, 'printed'):.1f} rad/s; "
-        f"rotor slew limit T_m/(B_r+B_s) = {slew_limit(p):.1f} rad/s",
-        "| rate factor | theta_v/T [rad/s] | slipped dwells (every cycle) | smallest slipping amplitude "
-        "(every cycle) | Eq. 22 corrected A_crit | Eq. 22 printed A_crit |",
-        "|---|---|---|---|---|---|",
-    ]
-    for r in summary(result):
-        lines.append(f"| {r['rate_factor']:g} | {r['rate_limit_rad_s']:.1f} "
-                     f"| {r['slipped_dwells']}/{r['dwells']} ({r['steady_slipped_dwells']}) "
-                     f"| {frac(r['smallest_slipping_frac'])} ({frac(r['smallest_steady_slipping_frac'])}) "
-                     f"| {frac(r['eq22_corrected_frac'])} | {frac(r['eq22_printed_frac'])} |")
-    return "\n".join(lines)
-
-
-def write_csv(result: StepLossMap, path: str | Path) -> Path:
-    path = Path(path)
-    cols = result.columns()
-    names = list(cols)
-    try:
-        with path.open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(names)
-            for i in range(len(result.slips)):
-                w.writerow([int(cols[n][i]) if n in ("slips", "steady_slips", "slipped") else f"{float(cols[n][i]):.8g}"
-                            for n in names])
-    except OSError as exc:
-        raise Valve2dError(f"{path}: cannot write ({exc.strerror})") from None
-    return path
-
-
-def plot_map(result: StepLossMap, path: str | Path) -> Path:
-    """One panel per rate factor (amplitude against frequency, slip / no slip, the
-    Eq. 21-22 boundaries) and a summary panel against the rate limit (Eq. 22-23)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    p = result.params
-    factors = result.rate_factors
-    n = len(factors) + 1
-    ncol = min(3, n)
-    nrow = math.ceil(n / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(5.0 * ncol, 4.2 * nrow), squeeze=False)
-    axes = axes.ravel()
-    stroke = p.full_stroke
-    f_all = np.unique(result.frequency_hz)
-    f_fine = np.geomspace(f_all.min(), f_all.max(), 200)
-    for ax, k in zip(axes, factors):
-        sel = result.rate_factor == k
-        rate = float(result.rate_limit[sel][0])
-        ok = sel & ~result.slipped
-        steady = sel & (result.steady_slips > 0)
-        start_only = sel & result.slipped & ~(result.steady_slips > 0)
-        ax.semilogx(result.frequency_hz[ok], 100 * result.amplitude_frac[ok], "o", color="tab:green",
-                    ms=5, label="no slip")
-        ax.semilogx(result.frequency_hz[start_only], 100 * result.amplitude_frac[start_only], "^",
-                    color="tab:orange", ms=6, label="slip at start-up only")
-        ax.semilogx(result.frequency_hz[steady], 100 * result.amplitude_frac[steady], "x", color="tab:red",
-                    ms=7, mew=2, label="slip every cycle")
-        for version, style in (("corrected", "-"), ("printed", ":")):
-            a_crit = eq22_critical_amplitude(p, rate, version)
-            if math.isfinite(a_crit) and a_crit <= stroke:
-                ax.axhline(100 * a_crit / stroke, color="k", ls=style, lw=1,
-                           label=f"Eq. 22 ({version})")
-        curve = eq21_critical_amplitude(p, rate, f_fine, "corrected") / stroke
-        shown = np.where(curve <= 1.05, 100 * curve, np.nan)
-        if np.isfinite(shown).any():
-            ax.semilogx(f_fine, shown, "--", color="tab:blue", lw=1, label="Eq. 21 (corrected)")
-        ax.set_ylim(0, 105)
-        ax.set_xlabel("frequency [Hz]")
-        ax.set_ylabel("amplitude [% of full stroke]")
-        ax.set_title(f"rate limit x{k:g} = {rate:.0f} rad/s", fontsize=10)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7, loc="lower left")
-    ax = axes[len(factors)]
-    rates = np.array([float(result.rate_limit[result.rate_factor == k][0]) for k in factors])
-    for k, rate in zip(factors, rates):
-        sel = result.rate_factor == k
-        for a in np.unique(result.amplitude_frac[sel]):
-            at = sel & (result.amplitude_frac == a)
-            if (result.steady_slips[at] > 0).any():
-                style = dict(marker="x", color="tab:red", ms=7, mew=2)
-            elif result.slipped[at].any():
-                style = dict(marker="^", color="tab:orange", ms=6)
-            else:
-                style = dict(marker="o", color="tab:green", ms=5)
-            ax.semilogx([rate], [100 * a], ls="none", **style)
-    r_fine = np.geomspace(0.5 * rates.min(), 2.0 * max(rates.max(), eq23_rate_bound(p, "printed")), 300)
-    for version, style in (("corrected", "-"), ("printed", ":")):
-        bound = eq23_rate_bound(p, version)
-        ax.axvline(bound, color="k", ls=style, lw=1, label=f"Eq. 23 ({version}) {bound:.0f} rad/s")
-        a_crit = np.array([eq22_critical_amplitude(p, r, version) for r in r_fine]) / stroke
-        ax.semilogx(r_fine, np.where(a_crit <= 1.05, 100 * a_crit, np.nan), style, color="tab:blue", lw=1)
-    ax.axvline(slew_limit(p), color="tab:orange", lw=1, label=f"slew limit T_m/B {slew_limit(p):.0f} rad/s")
-    ax.set_ylim(0, 105)
-    from matplotlib.ticker import NullFormatter, ScalarFormatter
-
-    ax.xaxis.set_major_formatter(ScalarFormatter())
-    ax.xaxis.set_minor_formatter(NullFormatter())
-    ax.set_xlabel("rate limit theta_v / T [rad/s]")
-    ax.set_ylabel("amplitude [% of full stroke]")
-    ax.set_title("at any frequency: slip every cycle (x), at start-up (^), none (o);\n"
-                 "blue: Eq. 22 critical amplitude", fontsize=9)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="upper right")
-    for extra in axes[n:]:
-        extra.set_visible(False)
-    fig.suptitle(f"Step-loss map ({result.mode}); markers: simulation", fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
-
-
-# ---------------------------------------------------------------------------
-# CLI: valve2d steploss
-# ---------------------------------------------------------------------------
-def configure_parser(p) -> None:
-    from .simulate_cli import add_valve_arguments
-
-    p.add_argument("--amplitudes", default=",".join(f"{a:g}" for a in DEFAULT_AMPLITUDES),
-                   help="comma-separated amplitudes, fractions of full stroke")
-    p.add_argument("--freqs", default=None, metavar="F0:F1:N",
-                   help="N log-spaced frequencies from F0 to F1 Hz (default 20 Hz to 0.9/(2T), 14 points)")
-    p.add_argument("--rate-factors", default=",".join(f"{k:g}" for k in DEFAULT_RATE_FACTORS),
-                   help="multipliers of the rate limit theta_v/T (default 1,2,4,8)")
-    add_valve_arguments(p)
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (steploss.csv, steploss.png)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
-def run(args) -> int:
-    from .frequency import parse_frequencies
-    from .simulate_cli import valve_from_args
-
-    params, effects = valve_from_args(args)
-    amps = [check_amplitude(a, "--amplitudes: amplitude")
-            for a in parse_number_list(args.amplitudes, "--amplitudes", "empty list")]
-    factors = parse_number_list(args.rate_factors, "--rate-factors", "empty list")
-    for k in factors:
-        if not (math.isfinite(k) and k > 0):
-            raise Valve2dError(f"--rate-factors: {k:g} must be a positive number")
-    freqs = default_frequencies(params) if args.freqs is None else parse_frequencies(args.freqs, params)
-    out = prepare_output_dir(args.out)
-    result = step_loss_map(params, effects, amps, freqs, factors, args.mode, args.dt,
-                           progress=not args.no_progress)
-    csv_path = write_csv(result, out / "steploss.csv")
-    plot_map(result, out / "steploss.png")
-    print(format_summary(result))
-    print(f"wrote {csv_path}, {out / 'steploss.png'} ({len(result.slips)} dwells)")
-    return 0

@@ -130,4 +130,4 @@ def test_output_folder_that_is_a_file_is_a_user_error(tmp_path, capsys):
     blocker.write_text("")
     assert main(["audit", "--out", str(blocker / "sub")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("valve2d: error:") and "cannot create output folder" in err[0]
+    assert len(err) == 1 and err[0].startswith("valve2d: error:") and "sub: cannot create it" in err[0]

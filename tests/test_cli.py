@@ -98,8 +98,8 @@ def test_bad_valve_arguments(capsys, args, message):
 @pytest.mark.parametrize("args, message", [
     (["--sine", "0.25", "1000"], "Nyquist limit"),
     (["--sine", "0.25", "-5"], "must be positive"),
-    (["--sine", "1.5", "10"], "must be a fraction of full stroke"),
-    (["--step", "0"], "must be a fraction of full stroke"),
+    (["--sine", "1.5", "10"], "is 1.5 x the full stroke N_0*dtheta = 0.1257 rad (7.2 deg)"),
+    (["--step", "0"], "must be a non-zero fraction of the full stroke"),
     (["--step", "0.25", "--duration", "0"], "must be positive"),
 ])
 def test_bad_command_arguments(capsys, args, message):
@@ -122,7 +122,7 @@ def test_bad_parameter_files(tmp_path, capsys):
 
 def test_unwritable_output(capsys):
     assert run_cli("simulate", "--step", "0.1", "--duration", "0.002", "--out", "/proc/nope/x.csv") == 2
-    assert "cannot write" in error_line(capsys)
+    assert "recording /proc/nope/x.csv: folder /proc/nope does not exist" in error_line(capsys)
 
 
 def test_lost_steps_are_reported(tmp_path, capsys):

@@ -291,7 +291,7 @@ def test_valve_experiment_corner_is_one_over_2_pi_tau_v():
     f3, _ = fr.bandwidth(result, SMALL_FRAC)
     assert f3 == pytest.approx(corner, rel=0.03)
     idx = result.indices(SMALL_FRAC)
-    f45 = fr._first_crossing_log(result.frequency_hz[idx], result.phase_deg[idx], -45.0)
+    f45 = fr.first_crossing_log(result.frequency_hz[idx], result.phase_deg[idx], -45.0)
     assert f45 == pytest.approx(corner, rel=0.03)
     assert list(result.parts) == ["valve"]
 
@@ -359,8 +359,8 @@ def test_cli_bode_writes_outputs_and_prints_table(tmp_path, capsys):
 
 @pytest.mark.parametrize("args, message", [
     (["--amplitudes", "0.1,abc"], r"--amplitudes: 'abc' is not a number"),
-    (["--amplitudes", "0,0.5"], r"--amplitudes: amplitude = 0.0 must be a fraction of full stroke in \(0, 1\]"),
-    (["--amplitudes", "1.5"], r"amplitude = 1.5 must be a fraction of full stroke in \(0, 1\]"),
+    (["--amplitudes", "0,0.5"], r"--amplitudes: amplitude = 0 must be a fraction of the full stroke in \(0, 1\]"),
+    (["--amplitudes", "1.5"], r"amplitude = 1.5 is 1.5 x the full stroke N_0\*dtheta = 0.1257 rad \(7.2 deg\)"),
     (["--amplitudes=-0.2"], r"amplitude = -0.2 must be a fraction"),
     (["--amplitudes", ","], r"--amplitudes: empty sweep"),
     (["--freqs", "5:100"], r"--freqs expects F0:F1:N"),
@@ -382,7 +382,7 @@ def test_cli_bode_unwritable_output(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     assert main(["bode", "--amplitudes", "0.25", "--freqs", "50:60:2", "--out", str(blocker / "sub")]) == 2
-    assert "cannot write to the output folder" in error_line(capsys)
+    assert "sub: cannot create it (Not a directory)" in error_line(capsys)
 
 
 @pytest.mark.parametrize("kwargs, message", [

@@ -123,12 +123,12 @@ def test_unknown_video_suffix_is_named(sine_run, tmp_path):
 
 
 def test_unwritable_path_is_one_line(sine_run, tmp_path):
-    with pytest.raises(Valve2dError, match=r"^cannot write video .*missing/v\.mp4: directory "
+    with pytest.raises(Valve2dError, match=r"^video .*missing/v\.mp4: folder "
                                            r".*missing does not exist$"):
         render.render_video(sine_run, tmp_path / "missing" / "v.mp4")
     blocker = tmp_path / "a_file"
     blocker.write_text("")
-    with pytest.raises(Valve2dError, match=r"a_file is not a directory$"):
+    with pytest.raises(Valve2dError, match=r"a_file is not a folder$"):
         render.render_frame(sine_run, 0.01, blocker / "f.png")
 
 

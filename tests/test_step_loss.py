@@ -173,7 +173,7 @@ def test_cli_steploss(tmp_path, capsys):
     (["--rate-factors", "1,x"], r"--rate-factors: 'x' is not a number"),
     (["--rate-factors", ","], r"--rate-factors: empty list"),
     (["--rate-factors", "100"], r"rate factor 100: parameters: theta_v = 1.5708 rad is outside its physical range"),
-    (["--amplitudes", "1.2"], r"--amplitudes: amplitude = 1.2 must be a fraction of full stroke in \(0, 1\]"),
+    (["--amplitudes", "1.2"], r"--amplitudes: amplitude = 1.2 is 1.2 x the full stroke"),
     (["--amplitudes", "0.5,y"], r"--amplitudes: 'y' is not a number"),
     (["--freqs", "5:1000:3"], r"--freqs: F1 = 1000 Hz is at or beyond the controller's Nyquist limit"),
     (["--freqs", "0:100:3"], r"--freqs: F0 = 0.0 Hz must be positive"),
@@ -188,14 +188,14 @@ def test_cli_steploss_unwritable_output(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("")
     assert main(["steploss", "--amplitudes", "0.5", "--freqs", "100:200:2", "--out", str(blocker / "x")]) == 2
-    assert "cannot write to the output folder" in error_line(capsys)
+    assert "x: cannot create it (Not a directory)" in error_line(capsys)
 
 
 @pytest.mark.parametrize("kwargs, message", [
     (dict(amplitudes=()), "empty step-loss map: no amplitudes given"),
     (dict(freqs_hz=()), "empty step-loss map: no frequencies given"),
     (dict(rate_factors=(-1,)), "rate factor -1 must be a positive number"),
-    (dict(amplitudes=(0.0,)), r"amplitude = 0.0 must be a fraction"),
+    (dict(amplitudes=(0.0,)), r"amplitude = 0 must be a fraction"),
     (dict(freqs_hz=(2000.0,)), r"frequency = 2000 Hz is at or beyond"),
 ])
 def test_step_loss_map_bad_input(kwargs, message):

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io import save_figure, write_text
 from .describe import harmonics, steady_window
 from .noise import MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE, Z_SIGNIFICANT
 from .residuals import SIGNALS, predicted_on_grid
@@ -85,7 +86,7 @@ def plot_traces(outcome, path: Path) -> None:
             for a in (ax, axr):
                 a.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -129,7 +130,7 @@ def plot_residual_map(outcome, path: Path) -> bool:
             ax.set_title(f"{sig}: NRMSE [%] below {outcome.targets[0].band.cutoff_hz:g} Hz, {name}", fontsize=9)
             fig.colorbar(im, ax=ax, shrink=0.8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return True
 
@@ -203,7 +204,7 @@ def plot_bode(outcome, path: Path) -> bool:
     axes[0, 0].legend(fontsize=6, ncol=3)
     fig.suptitle("markers: recorded; dashed: nominal; solid: fitted", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return True
 
@@ -227,7 +228,7 @@ def plot_hypotheses(result, path: Path) -> bool:
     ax.set_xlabel("held-out score (reduced chi-square with model-form floor; ~1 = agrees)")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return True
 
@@ -295,7 +296,7 @@ def write_report(outcome, path: Path, directory: str) -> list[Path]:
     if "hyp" in figs:
         L.append(f"![hypotheses]({figs['hyp'].name})\n")
     L += _cost_lines(res)
-    path.write_text("\n".join(L) + "\n")
+    write_text(path, "\n".join(L) + "\n")
     return [path, *figs.values()]
 
 
@@ -444,7 +445,7 @@ def _cost_lines(res):
 def write_json(result: dict, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=2, default=_jsonable) + "\n")
+    write_text(path, json.dumps(result, indent=2, default=_jsonable) + "\n")
     return path
 
 
