@@ -564,7 +564,8 @@ def _stepper_rows(v: _Valves, figs: dict, boundary: StepLossBoundary,
     rows.append(Claim(
         "slip_bound_section4", "no step is lost while |theta_m - theta| < 2 pi / Z", "section 4",
         "2 pi / Z", f"pi / Z: the torque T_m sin(Z phi) is {below:+.2g} N m at Z phi = pi - 1e-3, {above:+.2g} N m "
-        f"at pi + 1e-3 and {two_pi_minus:+.2g} N m at 2 pi - 1e-3 (past pi the torque reverses and the rotor falls back to the equilibrium a tooth pitch behind the field)",
+        f"at pi + 1e-3 and {two_pi_minus:+.2g} N m at 2 pi - 1e-3 (past pi the torque reverses and the rotor "
+        f"falls back to the equilibrium a tooth pitch behind the field)",
         "wrong" if (below > 0 > above) else "holds",
         "laws.stepper_torque on both sides of Z phi = pi (beyond it the field drags the rotor over a tooth)",
         {"torque_below_pi": below, "torque_above_pi": above}))
@@ -602,7 +603,6 @@ def _bandwidth_rows(v: _Valves, figs: dict, sims: dict, slips_tabulated: dict, p
     f_print = theory.stepper_natural_frequency(pp) / (2 * math.pi)
     f_fix = theory.stepper_natural_frequency(p) / (2 * math.pi)
     s25_p, s25_pp = sims[("paper", 0.25)], sims[("paper-as-printed", 0.25)]
-    s100_p, s100_pp = sims[("paper", 1.0)], sims[("paper-as-printed", 1.0)]
     printed_fails = slips_tabulated["paper-as-printed"] > 0 and slips_tabulated["paper"] == 0
     (fs_fix, xi_fix), (fs_print, xi_print) = simulated_stepper_resonance([p, pp], v.effects)
     # the simulation must show Eq. 8's natural frequencies, or its J_g verdict means nothing
@@ -612,9 +612,11 @@ def _bandwidth_rows(v: _Valves, figs: dict, sims: dict, slips_tabulated: dict, p
     rows.append(Claim(
         "J_g", "rotary inertia of the rotor-spool assembly J_g = 1.5e-5 kg m^2", "Table 4",
         _g(PAPER_VALUES["J_g_table4"]) + " kg m^2",
-        f"1.5e-5: f_m = {f_print:.0f} Hz (simulated {fs_print:.0f} Hz, xi_m {xi_print:.2f}), full-stroke step at the tabulated rate loses "
+        f"1.5e-5: f_m = {f_print:.0f} Hz (simulated {fs_print:.0f} Hz, xi_m {xi_print:.2f}), full-stroke step at "
+        f"the tabulated rate loses "
         f"{slips_tabulated['paper-as-printed']} teeth, 25 % bandwidth {_hz(s25_pp.f_3db)}; "
-        f"1.5e-6: f_m = {f_fix:.0f} Hz (simulated {fs_fix:.0f} Hz, xi_m {xi_fix:.2f}), {slips_tabulated['paper']} teeth lost, 25 % bandwidth {_hz(s25_p.f_3db)}{warn}",
+        f"1.5e-6: f_m = {f_fix:.0f} Hz (simulated {fs_fix:.0f} Hz, xi_m {xi_fix:.2f}), "
+        f"{slips_tabulated['paper']} teeth lost, 25 % bandwidth {_hz(s25_p.f_3db)}{warn}",
         ("misprint" if printed_fails and s25_p.f_3db > s25_pp.f_3db else "holds") if sim_consistent
         else "unverifiable",
         "w_m = sqrt(T_m Z / J_g) (Eq. 8); simulated f_m, xi_m: second-order fit to a 0.05 deg field step; "
@@ -638,7 +640,8 @@ def _bandwidth_rows(v: _Valves, figs: dict, sims: dict, slips_tabulated: dict, p
     rows.append(Claim(
         "x_vmax", "maximum spool displacement x_vmax = 0.41 mm", "Tables 1, 3",
         "0.41 mm",
-        f"R tan(beta) N_0 dtheta = {x_stroke * 1e3:.3f} mm; 0.41 mm is {math.degrees(PAPER_VALUES['x_vmax'] / p.screw_lead):.2f} "
+        f"R tan(beta) N_0 dtheta = {x_stroke * 1e3:.3f} mm; 0.41 mm is "
+        f"{math.degrees(PAPER_VALUES['x_vmax'] / p.screw_lead):.2f} "
         f"deg of spool rotation, not the {math.degrees(p.full_stroke):.1f} deg of 8 steps",
         "holds" if _agrees(x_stroke, PAPER_VALUES["x_vmax"]) else "unverifiable",
         "servo-screw lead times the full stroke; the paper does not say which of the two limits the stroke",
@@ -705,7 +708,8 @@ def _bandwidth_rows(v: _Valves, figs: dict, sims: dict, slips_tabulated: dict, p
         r = req[a]
         needs = "; ".join(r["text"])
         if a == 1.0:
-            verdict = "wrong" if not math.isnan(sp.f_3db) and sp.f_3db < target and f_ceiling < target else "unverifiable"
+            below = not math.isnan(sp.f_3db) and sp.f_3db < target and f_ceiling < target
+            verdict = "wrong" if below else "unverifiable"
         else:
             verdict = "holds" if _agrees(sp.f_3db, target, 0.05) else "unverifiable"
         rows.append(Claim(
@@ -739,7 +743,6 @@ def control_response(sys, frequency_hz: float) -> complex:
 
 def _printed_with_constant(p: ValveParameters, amplitude_frac: float, constant: float) -> float:
     """Eq. 14 as printed, but with Eq. 13's constant replaced: f_-3dB [Hz]."""
-    import control
     from scipy.optimize import brentq
 
     amp = amplitude_frac * p.full_stroke
@@ -780,7 +783,7 @@ def _requirements(v: _Valves) -> dict:
             values[f"{name}_simulation_slips"] = sim["slips"]
             nominal = getattr(p, name)
 
-            def fmt(v):
+            def fmt(v, scale=scale, unit=unit, nominal=nominal):
                 return f"{v * scale:.3g} {unit} (x{v / nominal:.2f})"
 
             if math.isfinite(sim["value"]):

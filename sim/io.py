@@ -26,11 +26,12 @@ silently replaced. The check tries to create a file, so it also holds for root,
 for whom permission bits do not stop a write.
 
 Test hook (harmless when unset): the environment variable
-`VALVE2D_TEST_PAUSE_WRITE = POINT:GLOB:FLAG` makes a writer whose target file
-name matches GLOB stop at POINT (`half`: a recording's temporary CSV half
-written; `staged`: any temporary file written in full, not yet renamed;
-`commit`: between the renames of a pair), create the file FLAG and sleep, so
-that a test can interrupt or kill it at a known point.
+`VALVE2D_TEST_PAUSE_WRITE = POINT:GLOB:FLAG[:SECONDS]` makes a writer whose
+target file name matches GLOB stop at POINT (`half`: a recording's temporary
+CSV half written; `staged`: any temporary file written in full, not yet
+renamed; `commit`: before each rename of a set but the first), create the file
+FLAG and sleep (120 s, or SECONDS), so that a test can interrupt or kill it at
+a known point, or hold it there while another writer runs.
 """
 from __future__ import annotations
 
@@ -99,12 +100,11 @@ def pause_point(point: str, path: Path) -> None:
     spec = os.environ.get(PAUSE_ENV)
     if not spec:
         return
-    want, _, rest = spec.partition(":")
-    glob, _, flag = rest.partition(":")
-    if want != point or not flag or not fnmatch.fnmatch(Path(path).name, glob):
+    fields_ = spec.split(":")
+    if len(fields_) < 3 or fields_[0] != point or not fnmatch.fnmatch(Path(path).name, fields_[1]):
         return
-    Path(flag).write_text(f"{os.getpid()}\n")
-    time.sleep(_PAUSE_S)
+    Path(fields_[2]).write_text(f"{os.getpid()}\n")
+    time.sleep(float(fields_[3]) if len(fields_) > 3 else _PAUSE_S)
 
 
 def _write_error(path: Path, exc: OSError) -> Valve2dError:

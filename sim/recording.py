@@ -164,9 +164,7 @@ def read_recording(path: str | Path, require_sidecar: bool = False) -> Recording
         data = _read_bytes(path)
         sidecar = _read_sidecar(path, require_sidecar)
     side = path.with_suffix(".json")
-    if PENDING_KEY in sidecar:
-        _fail(path, f"the write of this recording and its sidecar {side.name} was interrupted (the sidecar is "
-                    f"marked incomplete, the CSV may be the old or the new one): write the pair again")
+    _refuse_interrupted(path, sidecar)
     text = _decode(path, data)
     header, rows = _table(path, text)
     if len(rows) < 2:
@@ -208,6 +206,14 @@ def _check_number(side: Path, what: str, value) -> None:
         float(value)
     except OverflowError:
         _fail(side, f"{what} = {str(value)[:20]}... is not a finite number")
+
+
+def _refuse_interrupted(path: Path, sidecar: dict) -> None:
+    """A sidecar still marked incomplete: its pair's write was interrupted (the journal)."""
+    if PENDING_KEY in sidecar:
+        _fail(path, f"the write of this recording and its sidecar {path.with_suffix('.json').name} was "
+                    f"interrupted (the sidecar is marked incomplete, the CSV may be the old or the new one): "
+                    f"write the pair again")
 
 
 def _sidecar_params(side: Path, sidecar: dict) -> tuple[ValveParameters, dict]:
@@ -377,7 +383,14 @@ def read_command(path: str | Path, experiment: str = "digital", params: ValvePar
 
     path = Path(path)
     column = "theta" if experiment == "valve" else "u"
-    header, rows = _table(path, _decode(path, _read_bytes(path)))
+    with folder_lock(path.parent, shared=True):
+        data = _read_bytes(path)
+        try:
+            sidecar = _read_sidecar(path, False)
+        except Valve2dError:
+            sidecar = {}           # a command file's sidecar is not read, only its journal mark
+    _refuse_interrupted(path, sidecar)
+    header, rows = _table(path, _decode(path, data))
     for col in ("t", column):
         if col not in header:
             _fail(path, f"missing column '{col}' (header: {','.join(header)})")

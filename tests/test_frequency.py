@@ -22,9 +22,9 @@ from fractions import Fraction
 import control
 import numpy as np
 import pytest
+from oracle import field_pieces
 from scipy.optimize import brentq
 
-from oracle import field_pieces
 from valve2d.sim import frequency as fr
 from valve2d.sim.cli import main
 from valve2d.sim.commands import Sine

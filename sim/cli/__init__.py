@@ -155,6 +155,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
             mod = importlib.import_module(entry.module)
         except ModuleNotFoundError as exc:
             if _missing_module(exc, entry.module):
+                p.add_argument("_rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
                 p.set_defaults(_missing=name)
                 continue
             raise

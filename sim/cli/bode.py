@@ -4,8 +4,16 @@ from __future__ import annotations
 
 import sys
 
-from .options import (add_progress_argument, add_valve_arguments, check_budget, parse_amplitudes,
-                      parse_frequencies, prepare_outputs, progress_enabled, valve_from_args)
+from .options import (
+    add_progress_argument,
+    add_valve_arguments,
+    check_budget,
+    parse_amplitudes,
+    parse_frequencies,
+    prepare_outputs,
+    progress_enabled,
+    valve_from_args,
+)
 
 __all__ = ["configure_parser", "run", "OUTPUTS"]
 

@@ -55,12 +55,12 @@ def _check_outputs(out, skip) -> None:
 
 
 def run(args) -> int:
-    from . import main as cli_main
     from ..commands import Sine, Step
     from ..parameters import PAPER
     from ..recording import result_sidecar, write_recording
     from ..report.traces import plot_traces
     from ..simulate import Run, report_slips, simulate_batch
+    from . import main as cli_main
 
     skip = {s.strip() for s in args.skip.split(",") if s.strip()}
     unknown = skip - set(PARTS)

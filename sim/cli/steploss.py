@@ -5,8 +5,17 @@ from __future__ import annotations
 import math
 
 from ..errors import Valve2dError
-from .options import (add_progress_argument, add_valve_arguments, check_budget, parse_amplitudes,
-                      parse_frequencies, parse_number_list, prepare_outputs, progress_enabled, valve_from_args)
+from .options import (
+    add_progress_argument,
+    add_valve_arguments,
+    check_budget,
+    parse_amplitudes,
+    parse_frequencies,
+    parse_number_list,
+    prepare_outputs,
+    progress_enabled,
+    valve_from_args,
+)
 
 __all__ = ["configure_parser", "run", "OUTPUTS"]
 

@@ -83,7 +83,8 @@ def _rate_limiter_df(d, path):
     ax_g.plot(lam, np.abs(n), lw=1.8, label="exact describing function (continuous)")
     ax_p.plot(lam, np.degrees(np.angle(n)), lw=1.8)
     for (frac, (lam_d, nd)), style in zip(d["per_sample"].items(), ("s", "^")):
-        ax_g.plot(lam_d, np.abs(nd), style, ms=3.5, label=f"per-sample (T, theta_v of Table 5), {100 * frac:g} % stroke")
+        ax_g.plot(lam_d, np.abs(nd), style, ms=3.5,
+                  label=f"per-sample (T, theta_v of Table 5), {100 * frac:g} % stroke")
         ax_p.plot(lam_d, np.degrees(np.angle(nd)), style, ms=3.5)
     for c, style, label in d["first_order"]:
         first = 1 / (1 + 1j * c * lam)
@@ -91,7 +92,8 @@ def _rate_limiter_df(d, path):
         ax_p.plot(lam, np.degrees(np.angle(first)), style, lw=1.2)
     onset, paper_gain = d["paper_point"]
     ax_g.plot([onset], [paper_gain], "k*", ms=11, label="paper: 0.701 at 1.614")
-    ax_g.plot([onset], [d["exact_at_paper_onset"]], "ko", ms=5, label=f"exact at 1.614: {d['exact_at_paper_onset']:.3f}")
+    exact = d["exact_at_paper_onset"]
+    ax_g.plot([onset], [exact], "ko", ms=5, label=f"exact at 1.614: {exact:.3f}")
     for ax in (ax_g, ax_p):
         ax.axvline(d["triangle_onset"], color="grey", lw=0.8, ls="--")
         ax.axvline(1.0, color="grey", lw=0.8, ls=":")

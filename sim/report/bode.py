@@ -9,8 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..frequency import (PAPER_BANDWIDTHS_HZ, SweepResult, bandwidth_table, theory_bandwidth,
-                         theory_response)
+from ..frequency import PAPER_BANDWIDTHS_HZ, SweepResult, bandwidth_table, theory_bandwidth, theory_response
 from ..theory import rate_limit_ceiling_deg_hz
 from .plots import pyplot, save
 from .tables import write_table_csv

@@ -9,8 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..step_loss import (StepLossMap, eq13_constant, eq21_critical_amplitude, eq22_critical_amplitude,
-                         eq23_rate_bound, slew_limit, summary)
+from ..step_loss import (
+    StepLossMap,
+    eq13_constant,
+    eq21_critical_amplitude,
+    eq22_critical_amplitude,
+    eq23_rate_bound,
+    slew_limit,
+    summary,
+)
 from .plots import pyplot, save
 from .tables import write_table_csv
 
