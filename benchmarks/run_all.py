@@ -8,7 +8,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
-for script in ("simulator_benchmark.py", "bode_benchmark.py"):
+for script in ("simulator_benchmark.py", "bode_benchmark.py", "startup_benchmark.py"):
     print(f"\n===== {script} =====", flush=True)
     sys.argv = [script]
     runpy.run_path(str(HERE / script), run_name="__main__")
