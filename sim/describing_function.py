@@ -49,6 +49,10 @@ from valve2d.controllers.microstepping import RateLimitedMicrostepper
 
 from .errors import Valve2dError
 
+__all__ = ["TRIANGLE_ONSET_LAMBDA", "PAPER_TRIANGLE_ONSET_LAMBDA", "PAPER_GAIN_AT_ONSET",
+           "lambda_parameter", "rate_limiter_df", "lambda_at_gain",
+           "first_order_constant", "RateLimiterNonlinearity", "discrete_rate_limiter_df", "zero_order_hold_df"]
+
 #: lambda at which the output becomes a pure triangle: sqrt(1 + pi^2/4) = 1.862
 TRIANGLE_ONSET_LAMBDA = math.sqrt(1.0 + math.pi**2 / 4.0)
 #: the paper's values (section 4, Eq. 13), quoted for comparison only

@@ -46,6 +46,12 @@ from . import laws
 from .errors import Valve2dError
 from .parameters import ValveParameters
 
+__all__ = ["VERSIONS", "stepper_natural_frequency", "stepper_damping_ratio", "slew_limit", "stiffness_coefficient",
+           "crescent_coefficient", "eq2_radicand", "valve_time_constant_eq2", "valve_time_constant_printed",
+           "rate_limit_time_constant_printed", "first_order", "stepper_transfer_function", "stepper_model",
+           "printed_model", "corrected_linear_model", "predicted_response", "predicted_bandwidth",
+           "rate_limit_ceiling_deg_hz", "parameter_for_bandwidth"]
+
 VERSIONS = ("printed", "corrected", "corrected-discrete")
 #: Eq. 13 as printed: tau_s = 3.88 T A / theta_v
 EQ13_CONSTANT_PRINTED = 3.88
