@@ -152,7 +152,7 @@ class ValveStep:
     tau: float
 
 
-def simulated_valve_steps(spools=SPOOLS, base: ValveParameters = PAPER, effects: tuple[Effect, ...] = ()
+def simulated_valve_steps(spools=SPOOLS, *, base: ValveParameters = PAPER, effects: tuple[Effect, ...] = ()
                           ) -> list[ValveStep]:
     """Step the imposed spool rotation by a small angle (opening change 1 % of h0) on
     the paper's Fig. 4 rig (experiment `valve`) for each spool and fit
@@ -233,7 +233,7 @@ def _step_loss_runs(p: ValveParameters, rates, effects: tuple[Effect, ...] = ())
     return runs
 
 
-def simulated_step_loss_boundary(p: ValveParameters, fast: bool = False, effects: tuple[Effect, ...] = ()
+def simulated_step_loss_boundary(p: ValveParameters, *, fast: bool = False, effects: tuple[Effect, ...] = ()
                                  ) -> StepLossBoundary:
     """The smallest rate limit theta_v/T (T held, theta_v varied) at which the stepper
     loses a tooth in either scenario: a full-stroke step, or a full-stroke sine at
@@ -295,7 +295,7 @@ def _dwells(p: ValveParameters, amplitude_frac: float, freqs, effects: tuple[Eff
     return res.frequency_hz[idx], res.response[idx], res.slips[idx]
 
 
-def simulated_bandwidth(p: ValveParameters, amplitude_frac: float, fast: bool = False,
+def simulated_bandwidth(p: ValveParameters, amplitude_frac: float, *, fast: bool = False,
                         effects: tuple[Effect, ...] = ()) -> SimulatedBandwidth:
     """f_-3dB and f_-90deg of the simulated valve at one amplitude: sine dwells on a
     log grid from 20 Hz to 0.95 of Nyquist, then a finer grid inside the -3 dB
@@ -318,7 +318,7 @@ def simulated_bandwidth(p: ValveParameters, amplitude_frac: float, fast: bool = 
 
 
 def simulated_parameter_for_gain(p: ValveParameters, amplitude_frac: float, frequency_hz: float,
-                                 name: str, span: tuple[float, float], fast: bool = False,
+                                 name: str, span: tuple[float, float], *, fast: bool = False,
                                  effects: tuple[Effect, ...] = ()) -> dict:
     """The value of parameter `name` at which the simulated gain at `frequency_hz` is
     -3 dB, all else held: a log grid over span x nominal, then linear refinements
@@ -777,7 +777,7 @@ def _requirements(v: _Valves) -> dict:
         for name, unit, scale in (("h0", "mm", 1e3), ("theta_v", "deg", 180 / math.pi), ("J_g", "kg m^2", 1.0),
                                   ("T_m", "N m", 1.0)):
             v_th = theory.parameter_for_bandwidth(p, a, target, name)
-            sim = simulated_parameter_for_gain(p, a, target, name, spans[name], fast, v.effects)
+            sim = simulated_parameter_for_gain(p, a, target, name, spans[name], fast=fast, effects=v.effects)
             values[f"{name}_theory"] = v_th
             values[f"{name}_simulation"] = sim["value"]
             values[f"{name}_simulation_slips"] = sim["slips"]
@@ -798,7 +798,7 @@ def _requirements(v: _Valves) -> dict:
             # target frequency) and ask what valve is then needed
             theta_v_free = 2 * math.pi * target * a * p.full_stroke * p.T
             q = p.replace(theta_v=theta_v_free)
-            sim = simulated_parameter_for_gain(q, a, target, "h0", spans["h0"], fast, v.effects)
+            sim = simulated_parameter_for_gain(q, a, target, "h0", spans["h0"], fast=fast, effects=v.effects)
             values["theta_v_lambda1"] = theta_v_free
             values["h0_simulation_with_theta_v_lambda1"] = sim["value"]
             h0_txt = (f"h0 = {sim['value'] * 1e3:.3g} mm (x{sim['value'] / p.h0:.2f}, tau_v = "
@@ -879,9 +879,9 @@ def compute_audit(params: ValveParameters = PAPER, effects: tuple[Effect, ...] =
     with progress_bar(STAGES, "audit", progress, unit="stage") as bar:
         steps = simulated_valve_steps(base=v.base, effects=effects)
         bar.update(1)
-        boundary = simulated_step_loss_boundary(v.base, fast, effects)
+        boundary = simulated_step_loss_boundary(v.base, fast=fast, effects=effects)
         bar.update(1)
-        boundary_printed = simulated_step_loss_boundary(v.printed, fast, effects)
+        boundary_printed = simulated_step_loss_boundary(v.printed, fast=fast, effects=effects)
         bar.update(1)
         tabulated = {}
         for name, q in (("paper", v.base), ("paper-as-printed", v.printed)):
@@ -891,7 +891,7 @@ def compute_audit(params: ValveParameters = PAPER, effects: tuple[Effect, ...] =
         sims = {}
         for name, q in (("paper", v.base), ("paper-as-printed", v.printed)):
             for a in (0.25, 1.0):
-                sims[(name, a)] = simulated_bandwidth(q, a, fast, effects)
+                sims[(name, a)] = simulated_bandwidth(q, a, fast=fast, effects=effects)
                 bar.update(1)
         claims = _k_lambda_rows(v, figs) + _valve_rows(v, figs, steps) + _rate_limiter_rows(v, figs)
         bar.update(1)

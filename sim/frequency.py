@@ -366,7 +366,7 @@ def settle_time(params: ValveParameters, experiment: str = "digital") -> float:
 
 
 def plan_runs(params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (),
-              amplitudes=DEFAULT_AMPLITUDES, freqs_hz=None, experiment: str = "digital",
+              amplitudes=DEFAULT_AMPLITUDES, freqs_hz=None, *, experiment: str = "digital",
               mode: str = "pwm", dt: float | None = None):
     """The validated runs of a sweep: (runs, [(amplitude_frac, Dwell)], dt)."""
     freqs_hz = default_frequencies(params) if freqs_hz is None else freqs_hz
@@ -443,7 +443,8 @@ def sweep(params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (),
     -------
     SweepResult
     """
-    runs, meta, h = plan or plan_runs(params, effects, amplitudes, freqs_hz, experiment, mode, dt)
+    runs, meta, h = plan or plan_runs(params, effects, amplitudes, freqs_hz, experiment=experiment, mode=mode,
+                                      dt=dt)
     with progress_bar(len(runs), f"bode ({experiment})", progress) as bar:
         results = simulate_batch(runs, nthread=nthread, progress=bar)
     return analyse(results, meta, params, effects, experiment, mode, h)

@@ -506,7 +506,7 @@ def _fmt_duration(seconds: float) -> str:
     return f"{1e3 * seconds:.3g} ms" if seconds < 1 else f"{seconds:.3g} s"
 
 
-def render_video(result, path, fps: float = 30, slow_motion: float | None = None,
+def render_video(result, path, *, fps: float = 30, slow_motion: float | None = None,
                  axial_scale: float | None = None, rotation_scale: float | None = None,
                  width: int = DEFAULT_WIDTH_PX, height: int = DEFAULT_HEIGHT_PX,
                  camera: str | None = None) -> str:
@@ -593,7 +593,7 @@ def _save_png(image: np.ndarray, path: Path) -> None:
     commit(stage(path, lambda tmp: Image.fromarray(image).save(tmp, format="PNG")))
 
 
-def render_frame(result, index_or_time, path_png, axial_scale: float | None = None,
+def render_frame(result, index_or_time, path_png, *, axial_scale: float | None = None,
                  rotation_scale: float | None = None, width: int = DEFAULT_WIDTH_PX,
                  height: int = DEFAULT_HEIGHT_PX, camera: str | None = None) -> str:
     """Render one instant of `result` to a PNG, with the same overlay as the video.
@@ -616,7 +616,7 @@ def render_frame(result, index_or_time, path_png, axial_scale: float | None = No
     return f"{info}; {note}" if note else info
 
 
-def render_snapshot_strip(result, times, path_png, axial_scale: float | None = None,
+def render_snapshot_strip(result, times, path_png, *, axial_scale: float | None = None,
                           rotation_scale: float | None = None, panel_width: int = 420,
                           panel_height: int = 300, camera: str | None = None) -> str:
     """Frames at several valve times [s] side by side in one PNG.

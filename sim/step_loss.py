@@ -206,7 +206,7 @@ def _numbers(values, what: str) -> list[float]:
 
 def plan_map(params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (),
              amplitudes=DEFAULT_AMPLITUDES, freqs_hz=None, rate_factors=DEFAULT_RATE_FACTORS,
-             mode: str = "pwm", dt: float | None = None):
+             *, mode: str = "pwm", dt: float | None = None):
     """The validated runs of a map: (runs, [(rate factor, rate limit, amplitude, frequency,
     duration)], dt)."""
     freqs_hz = default_frequencies(params) if freqs_hz is None else freqs_hz
@@ -263,7 +263,7 @@ def step_loss_map(params: ValveParameters = PAPER, effects: tuple[Effect, ...] =
     plan : tuple, optional
         `plan_map(...)` of these same arguments, if already made.
     """
-    runs, meta, h = plan or plan_map(params, effects, amplitudes, freqs_hz, rate_factors, mode, dt)
+    runs, meta, h = plan or plan_map(params, effects, amplitudes, freqs_hz, rate_factors, mode=mode, dt=dt)
     with progress_bar(len(runs), "steploss", progress) as bar:
         results = simulate_batch(runs, nthread=nthread, progress=bar)
     first, steady = [], []

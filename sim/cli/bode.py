@@ -59,7 +59,7 @@ def run(args) -> int:
     params, effects = valve_from_args(args)
     amps = parse_amplitudes(args.amplitudes, params.full_stroke)
     freqs = default_frequencies(params) if args.freqs is None else parse_frequencies(args.freqs, params)
-    plan = plan_runs(params, effects, amps, freqs, args.experiment, args.mode, args.dt)
+    plan = plan_runs(params, effects, amps, freqs, experiment=args.experiment, mode=args.mode, dt=args.dt)
     out = prepare_outputs(args.out, OUTPUTS)
     check_budget(plan[0], "this sweep")
     result = sweep(params, effects, amps, freqs, experiment=args.experiment, mode=args.mode, dt=args.dt,

@@ -63,7 +63,7 @@ def run(args) -> int:
         if not (math.isfinite(k) and k > 0):
             raise Valve2dError(f"--rate-factors: {k:g} must be a positive number")
     freqs = default_frequencies(params) if args.freqs is None else parse_frequencies(args.freqs, params)
-    plan = plan_map(params, effects, amps, freqs, factors, args.mode, args.dt)
+    plan = plan_map(params, effects, amps, freqs, factors, mode=args.mode, dt=args.dt)
     out = prepare_outputs(args.out, OUTPUTS)
     check_budget(plan[0], "this map")
     result = step_loss_map(params, effects, amps, freqs, factors, mode=args.mode, dt=args.dt,
