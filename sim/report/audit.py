@@ -188,12 +188,13 @@ def draw_figures(audit: Audit, out: Path) -> dict:
 
 
 def _valve_text(audit: Audit) -> str:
-    if audit.params == PAPER and not audit.effects:
-        return "default parameter set `paper`, and `paper-as-printed` where stated"
     eff = ", ".join(f"{e.name} ({', '.join(f'{k} = {v:g}' for k, v in e.params.items())})" for e in audit.effects)
-    what = "the given valve" + ("" if audit.params != PAPER else " (parameter set `paper`)")
-    return (f"{what} in the role of the `paper` set, and its Table 4 twin (J_g = 1.5e-5 kg m^2, B_r scaled to keep "
-            f"xi_m) where `paper-as-printed` is stated" + (f"; effects in every simulation: {eff}" if eff else ""))
+    if audit.params == PAPER:
+        text = "default parameter set `paper`, and `paper-as-printed` where stated"
+    else:
+        text = ("the given valve in the role of the `paper` set, and its Table 4 twin (J_g = 1.5e-5 kg m^2, B_r "
+                "scaled to keep xi_m) where `paper-as-printed` is stated")
+    return text + (f"; effects switched on in every simulation: {eff}" if eff else "")
 
 
 def markdown(audit: Audit, figs: dict, runtime: float) -> str:
