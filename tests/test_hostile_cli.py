@@ -90,7 +90,7 @@ def old_pair(tmp_path):
 
 
 # ------------------------------------------------------------------ outputs never lie
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL], ids=["SIGINT", "SIGTERM", "SIGKILL"])
 def test_interrupted_recording_write_leaves_the_old_pair(old_pair, tmp_path, sig):
     """Killed with its temporary CSV half written: the old CSV and sidecar, byte for byte."""
     out, before = old_pair
@@ -103,8 +103,9 @@ def test_interrupted_recording_write_leaves_the_old_pair(old_pair, tmp_path, sig
     _, err = proc.communicate(timeout=30)
     assert snapshot(*before) == before
     assert read_recording(out).u[-1] == pytest.approx(0.1 * STROKE)
-    if sig == signal.SIGINT:
-        assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    if sig != signal.SIGKILL:
+        assert proc.returncode == (130 if sig == signal.SIGINT else 143) and "Traceback" not in err
+        assert ("interrupted" if sig == signal.SIGINT else "terminated") in err
         assert temps(tmp_path) == []                  # an interrupted writer cleans up
     else:
         assert temps(tmp_path)                        # a killed one cannot: the next write does

@@ -24,15 +24,18 @@ modules never parse arguments (none of them imports argparse).
 
 Errors: a user mistake is one line `valve2d: error: ...` and exit status 2; a
 numerically unstable run its own line and exit 3; Ctrl-C prints
-`valve2d: interrupted` and exits 130, leaving earlier outputs as they were
-(every output is written atomically, sim/io.py).
+`valve2d: interrupted` and exits 130 (SIGTERM: `terminated`, 143), leaving
+earlier outputs as they were (every output is written atomically, sim/io.py).
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import re
+import signal
 import sys
+import threading
 from typing import NamedTuple
 
 from ..errors import NumericalInstability, Valve2dError
@@ -164,6 +167,26 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+class _Terminated(BaseException):
+    """SIGTERM, raised like Ctrl-C so that writers remove their temporary files."""
+
+
+@contextlib.contextmanager
+def _sigterm_unwinds():
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise _Terminated()
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
     try:
@@ -172,7 +195,7 @@ def main(argv=None) -> int:
             raise Valve2dError(f"'{args._missing}' is not available in this build")
         from .options import quiet_library_warnings
 
-        with quiet_library_warnings():
+        with quiet_library_warnings(), _sigterm_unwinds():
             return int(args._run(args) or 0)
     except Valve2dError as exc:
         print(f"valve2d: error: {exc}", file=sys.stderr)
@@ -183,3 +206,6 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("valve2d: interrupted (earlier outputs are left as they were)", file=sys.stderr)
         return 130
+    except _Terminated:
+        print("valve2d: terminated (earlier outputs are left as they were)", file=sys.stderr)
+        return 143
