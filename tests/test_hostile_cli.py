@@ -452,3 +452,26 @@ def test_an_existing_read_only_output_is_not_replaced(tmp_path, capsys):
     assert main(["simulate", "--step", "0.25", "--out", str(out)]) == 2
     assert "the existing file is read-only (not replaced)" in error_line(capsys)
     assert out.read_text() == "mine\n"
+
+
+def test_public_api_is_exported_from_the_package_and_loaded_lazily():
+    code = ("import sys, valve2d\nlazy = 'numpy' not in sys.modules and 'mujoco' not in sys.modules\n"
+            "from valve2d import sweep, bandwidth, step_loss_map, run_audit, compute_audit, diagnose, simulate\n"
+            "import valve2d.sim.frequency as fr, valve2d.sim.step_loss as sl, valve2d.sim.audit as au\n"
+            "import valve2d.sim.diagnosis as dg\n"
+            "print(lazy, sweep is fr.sweep, step_loss_map is sl.step_loss_map, run_audit is au.run_audit,\n"
+            "      diagnose is dg.diagnose, sorted(set(valve2d.__all__) - set(dir(valve2d))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.stdout.split() == ["True", "True", "True", "True", "True", "[]"], out
+
+
+def test_moved_names_stay_importable_from_their_old_modules():
+    from valve2d.sim import frequency, simulate_cli, step_loss
+    from valve2d.sim.cli import options
+    from valve2d.sim.report import bode, steploss
+
+    assert frequency.write_csv is bode.write_csv and frequency.plot_bode is bode.plot_bode
+    assert frequency.parse_number_list is options.parse_number_list
+    assert step_loss.plot_map is steploss.plot_map and step_loss.format_summary is steploss.format_summary
+    assert simulate_cli.add_valve_arguments is options.add_valve_arguments
+    assert frequency._first_crossing_log is frequency.first_crossing_log
