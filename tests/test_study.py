@@ -30,6 +30,8 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
 from scipy import stats
+
+from valve2d import PAPER, Run, Sine, Step, simulate_batch
 from valve2d.sim import frequency
 from valve2d.sim.cli import main
 from valve2d.sim.errors import NumericalInstability, Valve2dError
@@ -39,8 +41,6 @@ from valve2d.sim.study import load_study, run_study, valve_set
 from valve2d.sim.study.bandwidth import BandwidthSearch, start_frequency
 from valve2d.sim.study.summary import sensitivities
 from valve2d.sim.study.valves import probabilities
-
-from valve2d import PAPER, Run, Sine, Step, simulate_batch
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -106,12 +106,14 @@ BAD = [
      r"\[fixed\] parameters: h0 = 0\.2 m is outside its physical range \[1e-08, 0\.02\] m"),
     ("[effects.rotary_friction]\nT_f = 5\n[characterise.bandwidth]\n",
      r"\[effects\.rotary_friction\] effect rotary_friction: T_f = 5 N m is outside its physical range"),
-    ("[effects.rotary_fiction]\nT_f = 0.001\n[characterise.bandwidth]\n", r"\[effects\]: unknown effect 'rotary_fiction'"),
+    ("[effects.rotary_fiction]\nT_f = 0.001\n[characterise.bandwidth]\n",
+     r"\[effects\]: unknown effect 'rotary_fiction'"),
     ("[simulation]\ndt = 3e-5\n[characterise.bandwidth]\n",
      r"\[simulation\] dt = 3e-05: must divide the controller's sample period T = 0\.0005 s"),
     ("[study]\nvalves = 3\n[parameters.h0]\ndistribution = 'normal'\nsd = 1e-6\n",
      r"nothing to characterise"),
-    ("[study]\nvalves = 3\n[characterise.bandwidth]\n", r"\[study\] valves = 3: needs at least one \[parameters\.NAME\]"),
+    ("[study]\nvalves = 3\n[characterise.bandwidth]\n",
+     r"\[study\] valves = 3: needs at least one \[parameters\.NAME\]"),
     ("[study]\nvalves = 0\n[parameters.h0]\ndistribution = 'normal'\nsd = 1e-6\n[characterise.bandwidth]\n",
      r"\[study\] valves = 0: must be at least 1"),
     ("[studdy]\n", r"unknown table \[studdy\]"),
@@ -270,7 +272,7 @@ def search_bandwidths(params, strokes):
         batch = [(s, rm) for s in searches for rm in s.requests()]
         if not batch:
             return [s.result for s in searches]
-        for (s, (run, meta)), res in zip(batch, simulate_batch([rm[0] for _, rm in batch])):
+        for (s, (_run, meta)), res in zip(batch, simulate_batch([rm[0] for _, rm in batch])):
             s.record(meta, res)
 
 

@@ -87,8 +87,8 @@ class BandwidthSearch:
     def plan(self, f_hz: float):
         """(run, (amplitude, Dwell)) of a dwell near f_hz (moved to N/(M T) by `plan_runs`)."""
         f = min(max(f_hz, F_MIN_HZ), self.f_top)
-        runs, meta, _ = plan_runs(self.params, self.effects, [self.amplitude_frac], [f], "digital",
-                                  self.mode, self.dt)
+        runs, meta, _ = plan_runs(self.params, self.effects, [self.amplitude_frac], [f], experiment="digital",
+                                  mode=self.mode, dt=self.dt)
         return runs[0], meta[0]
 
     def _new(self, freqs) -> list:

@@ -208,7 +208,7 @@ def _bode(ch, valves, rows, failures, nthread) -> None:
             continue
         try:
             runs, meta, h = plan_runs(v.params, v.effects, list(spec.amplitudes), list(spec.frequencies_hz),
-                                      "digital", ch.mode, ch.dt)
+                                      experiment="digital", mode=ch.mode, dt=ch.dt)
         except Valve2dError as exc:
             failures.setdefault(i, str(exc))
             continue
@@ -237,7 +237,7 @@ def _step_loss(ch, valves, rows, failures, nthread) -> None:
             continue
         try:
             m = step_loss_map(v.params, v.effects, list(spec.amplitudes), list(spec.frequencies_hz),
-                              list(spec.rate_factors), ch.mode, ch.dt, progress=False, nthread=nthread)
+                              list(spec.rate_factors), mode=ch.mode, dt=ch.dt, progress=False, nthread=nthread)
         except _FAILURES as exc:
             failures.setdefault(i, str(exc))
             continue

@@ -133,7 +133,8 @@ def format_summary(outs, inputs, failures: int, n: int) -> str:
             k = max(finite, key=lambda name: abs(finite[name]))
             top = f"{k} {finite[k]:+.2f} ({_fmt(o.spearman.get(k, math.nan))})"
         name = f"{o.name} [{o.unit}]" if o.unit else o.name
-        lines.append(f"| {name} | {o.valves}/{o.valves + o.missing} | {_fmt(o.mean)} | {_fmt(o.sd)} | {_fmt(o.p5)} | {_fmt(o.p50)} "
+        lines.append(f"| {name} | {o.valves}/{o.valves + o.missing} | {_fmt(o.mean)} | {_fmt(o.sd)} "
+                     f"| {_fmt(o.p5)} | {_fmt(o.p50)} "
                      f"| {_fmt(o.p95)} | {top} | {_fmt(o.r2)} |")
     return "\n".join(lines)
 

@@ -12,11 +12,29 @@ from __future__ import annotations
 
 import sys
 
-from .runner import ENGINES, default_output_dir, run_study
-from .spec import FORMATS, load_study
+from ..study.runner import ENGINES, default_output_dir, run_study
+from ..study.spec import FORMATS, load_study
+from .options import add_progress_argument, progress_enabled
+
+__all__ = ["configure_parser", "run"]
+
+_EXAMPLES = """\
+examples:
+  valve2d sweep docs/studies/tolerance.toml                 1000-valve tolerance study, local rollout threads
+  valve2d sweep docs/studies/tolerance.toml --engine ray    the same study on a local Ray cluster
+  valve2d sweep study.toml --engine ray --address HOST:6379 --out results/
+  valve2d sweep study.toml --format csv --chunk-size 50
+
+The study file (docs/studies/README.md) names the parameters (drawn from distributions, a table
+of measured valves or a grid), fixed effects, and what to characterise per valve (bandwidth,
+Bode points, step-loss boundary, a diagnosis). A study interrupted and rerun resumes from the
+chunks it already wrote; results are the same on either engine.
+"""
 
 
 def configure_parser(p) -> None:
+    p.description = "Run a design or tolerance study of many valves (local rollout threads or Ray)."
+    p.epilog = _EXAMPLES
     p.add_argument("study", metavar="STUDY.toml", help="the study file (docs/studies/README.md)")
     p.add_argument("--engine", default="local", choices=list(ENGINES),
                    help="local: this process on MuJoCo rollout threads (default); ray: a Ray cluster")
@@ -32,7 +50,7 @@ def configure_parser(p) -> None:
                    help="valves per chunk, the unit of work and of resuming (default: [output] chunk_size, 20)")
     p.add_argument("--restart", action="store_true",
                    help="discard the parts of an earlier run in --out instead of resuming")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_argument(p)
 
 
 def run(args) -> int:
@@ -40,7 +58,7 @@ def run(args) -> int:
     out = args.out if args.out is not None else default_output_dir(study)
     result = run_study(study, engine=args.engine, address=args.address, out=out, output_format=args.format,
                        workers=args.workers, chunk_size=args.chunk_size, restart=args.restart,
-                       progress=not args.no_progress)
+                       progress=progress_enabled(args))
     s = result.summary
     print(s.text)
     if result.skipped:
