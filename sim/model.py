@@ -218,7 +218,8 @@ def _build_model(params, effects, experiment, dt, scene):
 def plugin_state_layout() -> dict[str, int]:
     """Offsets of the plugin's state slots (mirrors the enum in valve_plugin.c)."""
     names = ["current_a", "current_b", "chamber_pressure", "slips", "tooth_offset",
-             "bridge_force", "stepper_torque", "unstable", "slide_velocity_change"]
+             "bridge_force", "stepper_torque", "unstable", "slide_velocity_change",
+             "cavity_volume", "cavity_volume_next", "emf_a", "emf_b", "jet_force"]
     assert library().v2d_plugin_nstate() == len(names), "plugin state layout changed"
     return {n: i for i, n in enumerate(names)}
 

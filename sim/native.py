@@ -40,7 +40,7 @@ def library() -> ctypes.CDLL:
 
 class BridgeParams(ctypes.Structure):
     _fields_ = [(n, ctypes.c_double) for n in ("R", "r_d", "beta", "h0", "C_d", "rho", "p_s", "G_l",
-                                               "cos_beta")]
+                                               "cos_beta", "Re_c", "mu", "jet_coef")]
 
 
 def _declare(lib: ctypes.CDLL) -> None:
@@ -57,6 +57,16 @@ def _declare(lib: ctypes.CDLL) -> None:
         "v2d_chamber_pressure_step": (d, [p(BridgeParams), d, d, d, d, d, d]),
         "v2d_stepper_torque": (d, [d, ctypes.c_int, d, d, d]),
         "v2d_coulomb": (d, [d, d, d, p(d)]),
+        "v2d_crescent_perimeter": (d, [d, d]),
+        "v2d_orifice_flow_laminar": (d, [d, d, d, d, d, d, d]),
+        "v2d_jet_force": (d, [p(BridgeParams), d, d, p(d), p(d)]),
+        "v2d_cavitating_pressure": (d, [p(BridgeParams), d, d, d, d, d, d, p(d), p(d), p(d)]),
+        "v2d_chamber_pressure_step_cavitating": (d, [p(BridgeParams), d, d, d, d, d, d, d, d, p(d)]),
+        "v2d_breakaway_friction": (d, [d, d, d, d, p(d)]),
+        "v2d_dead_zone": (d, [d, d]),
+        "v2d_clearance_geometry": (None, [d, d, d, d, p(d), p(d), p(d)]),
+        "v2d_phase_currents": (None, [d, d, p(d), p(d), p(d), p(d), p(d)]),
+        "v2d_back_emf": (None, [d, ctypes.c_int, d, d, p(d)]),
         "v2d_plugin_nstate": (ctypes.c_int, []),
     }
     for name, (restype, argtypes) in sig.items():

@@ -37,6 +37,16 @@
     <numeric name="valve2d/T_f" data="0"/>
     <numeric name="valve2d/T_L" data="0"/>
     <numeric name="valve2d/valve_experiment" data="0"/>
+    <!-- fidelity options (docs/physics.md 6.2), 0 = off; written by valve2d.sim.model -->
+    <numeric name="valve2d/Re_c" data="0"/>
+    <numeric name="valve2d/mu" data="0.028"/>
+    <numeric name="valve2d/jet_coef" data="0"/>
+    <numeric name="valve2d/emf_gain" data="0"/>
+    <numeric name="valve2d/breakaway_T_s" data="0"/>
+    <numeric name="valve2d/breakaway_T_f" data="0"/>
+    <numeric name="valve2d/breakaway_w_s" data="0.1"/>
+    <numeric name="valve2d/cavitation" data="0"/>
+    <numeric name="valve2d/p_v" data="-1e5"/>
   </custom>
 
   <asset>

@@ -2,6 +2,7 @@
 #include "valve_laws.h"
 
 #include <math.h>
+#include <stddef.h>
 
 static double clip(double v, double lo, double hi) {
   return v < lo ? lo : (v > hi ? hi : v);
@@ -41,8 +42,75 @@ static double orifice_slope(double C_d, double area, double dp, double rho) {
   return C_d * area / (rho * sqrt(2.0 * a / rho));
 }
 
+double v2d_crescent_perimeter(double h, double r_d) {
+  h = clip(h, 0.0, 2.0 * r_d);
+  return 2.0 * r_d * acos(clip(1.0 - h / r_d, -1.0, 1.0)) + v2d_crescent_chord(h, r_d);
+}
+
+/* One crescent under laminar_transition (docs/physics.md 6.2): the flow
+ *   Q = C_d A sqrt(2/rho) dp / (dp^2 + p_cr^2)^(1/4),
+ *   p_cr = (rho/2) (Re_c nu / (C_d D_H))^2,  D_H = 4 A(h) / P(h),
+ * and its partial derivatives in dp and in the opening h (h clipped to
+ * [0, 2 r_d]; the derivative in h is 0 at the clip ends). */
+static double laminar_crescent_flow(const v2d_bridge_params* p, double h,
+                                    double dp, double* dq_ddp, double* dq_dh) {
+  double r = p->r_d;
+  h = clip(h, 0.0, 2.0 * r);
+  double area = v2d_crescent_area(h, r);
+  if (area <= 0.0) {
+    if (dq_ddp) *dq_ddp = 0.0;
+    if (dq_dh) *dq_dh = 0.0;
+    return 0.0;
+  }
+  double chord = v2d_crescent_chord(h, r);
+  double perimeter = 2.0 * r * acos(clip(1.0 - h / r, -1.0, 1.0)) + chord;
+  double d_h = 4.0 * area / perimeter;
+  double c = p->Re_c * (p->mu / p->rho) / (p->C_d * d_h);
+  double p_cr = 0.5 * p->rho * c * c;
+  double k = p->C_d * sqrt(2.0 / p->rho);
+  double s = dp * dp + p_cr * p_cr;
+  double s14 = sqrt(sqrt(s));                   /* s^(1/4) */
+  if (dq_ddp) *dq_ddp = k * area * (0.5 * dp * dp + p_cr * p_cr) / (s * s14);
+  if (dq_dh) {
+    *dq_dh = 0.0;
+    if (h > 0.0 && h < 2.0 * r) {
+      /* dP/dh = 2 (2 r_d - h) / sqrt(2 r_d h - h^2); dD_H/dh = 4 (c P - A dP/dh) / P^2;
+       * dp_cr/dh = -2 p_cr / D_H dD_H/dh */
+      double d_perimeter = 4.0 * (2.0 * r - h) / chord;
+      double d_dh = 4.0 * (chord * perimeter - area * d_perimeter) / (perimeter * perimeter);
+      double d_pcr = -2.0 * p_cr / d_h * d_dh;
+      *dq_dh = k * dp * (chord / s14 - 0.5 * area * p_cr * d_pcr / (s * s14));
+    }
+  }
+  return k * area * dp / s14;
+}
+
+double v2d_orifice_flow_laminar(double C_d, double area, double perimeter,
+                                double dp, double rho, double mu, double Re_c) {
+  if (area <= 0.0 || perimeter <= 0.0) return 0.0;
+  double d_h = 4.0 * area / perimeter;
+  double c = Re_c * (mu / rho) / (C_d * d_h);
+  double p_cr = 0.5 * rho * c * c;
+  return C_d * area * sqrt(2.0 / rho) * dp / sqrt(sqrt(dp * dp + p_cr * p_cr));
+}
+
+/* Q_A - Q_B - G_l p_c with laminar_transition, its derivative in p_c and the
+ * flow gain d(Q_A - Q_B)/de at fixed p_c. */
+static double laminar_net_inflow(const v2d_bridge_params* p, double e, double p_c,
+                                 double* d_inflow_d_pc, double* flow_gain) {
+  double h_a, h_b, sa, sb, ga, gb;
+  v2d_opening_heights(p, e, &h_a, &h_b);
+  double q_a = laminar_crescent_flow(p, h_a, p->p_s - p_c, &sa, &ga);
+  double q_b = laminar_crescent_flow(p, h_b, p_c, &sb, &gb);
+  if (d_inflow_d_pc) *d_inflow_d_pc = -sa - sb - p->G_l;
+  /* dh_A/de = cos(beta), dh_B/de = -cos(beta); dQ/dh is 0 at the clip ends */
+  if (flow_gain) *flow_gain = p->cos_beta * (ga + gb);
+  return q_a - q_b - p->G_l * p_c;
+}
+
 double v2d_chamber_net_inflow(const v2d_bridge_params* p, double e, double p_c,
                               double* d_inflow_d_pc) {
+  if (p->Re_c > 0.0) return laminar_net_inflow(p, e, p_c, d_inflow_d_pc, NULL);
   double h_a, h_b;
   v2d_opening_heights(p, e, &h_a, &h_b);
   double a_a = v2d_crescent_area(h_a, p->r_d);
@@ -57,6 +125,11 @@ double v2d_chamber_net_inflow(const v2d_bridge_params* p, double e, double p_c,
 }
 
 double v2d_chamber_flow_gain(const v2d_bridge_params* p, double e, double p_c) {
+  if (p->Re_c > 0.0) {
+    double k_x;
+    laminar_net_inflow(p, e, p_c, NULL, &k_x);
+    return k_x;
+  }
   double h_a, h_b;
   v2d_opening_heights(p, e, &h_a, &h_b);
   double ca = v2d_crescent_chord(h_a, p->r_d), cb = v2d_crescent_chord(h_b, p->r_d);
@@ -163,7 +236,7 @@ static int leak_free_pressure(const v2d_bridge_params* p, double a_a,
 double v2d_bridge_operating_point(const v2d_bridge_params* p, double e,
                                   double spool_velocity, double p_guess,
                                   double* flow_pressure_coef, double* flow_gain) {
-  if (p->G_l > 0.0) {
+  if (p->G_l > 0.0 || p->Re_c > 0.0) {
     double kc, pc = v2d_chamber_pressure(p, e, spool_velocity, p_guess, &kc);
     *flow_pressure_coef = kc;
     *flow_gain = v2d_chamber_flow_gain(p, e, pc);
@@ -199,12 +272,17 @@ double v2d_chamber_pressure(const v2d_bridge_params* p, double e,
   double a_a = v2d_crescent_area(h_a, p->r_d);
   double a_b = v2d_crescent_area(h_b, p->r_d);
   int closed = leak_free_pressure(p, a_a, a_b, q, &pc);
-  if (!closed || p->G_l > 0.0) {
+  if (!closed || p->G_l > 0.0 || p->Re_c > 0.0) {
+    /* the turbulent leak-free root is a close guess for the laminar law too */
     chamber_ctx c = {p, e, q, 0.0, 0.0};
     pc = v2d_solve_decreasing(incompressible_residual, &c, closed ? pc : p_guess,
                               0.5 * p->p_s, 1e-12 * p->p_s);
   }
-  if (flow_pressure_coef) {
+  if (flow_pressure_coef && p->Re_c > 0.0) {
+    double d;
+    laminar_net_inflow(p, e, pc, &d, NULL);
+    *flow_pressure_coef = -d;
+  } else if (flow_pressure_coef) {
     *flow_pressure_coef = orifice_slope(p->C_d, a_a, p->p_s - pc, p->rho) +
                           orifice_slope(p->C_d, a_b, pc, p->rho) + p->G_l;
   }
@@ -232,6 +310,68 @@ double v2d_chamber_pressure_step(const v2d_bridge_params* p, double e,
                               1e-12 * p->p_s);
 }
 
+double v2d_cavitating_pressure(const v2d_bridge_params* p, double e,
+                               double spool_velocity, double cavity_volume,
+                               double h, double p_v, double p_guess,
+                               double* flow_pressure_coef, double* flow_gain,
+                               double* cavity_volume_next) {
+  double area_l = M_PI * p->R * p->R;
+  /* the cavity's volume V_cav0 is refilled first: demand q = A_L v + V_cav0/h */
+  double v_eff = spool_velocity + cavity_volume / (h * area_l);
+  double pc = v2d_bridge_operating_point(p, e, v_eff, p_guess, flow_pressure_coef,
+                                         flow_gain);
+  if (pc >= p_v) {
+    *cavity_volume_next = 0.0;
+    return pc;
+  }
+  double v1 = h * (area_l * v_eff - v2d_chamber_net_inflow(p, e, p_v, NULL));
+  *cavity_volume_next = v1 > 0.0 ? v1 : 0.0;   /* > 0 but for rounding */
+  *flow_pressure_coef = INFINITY;
+  *flow_gain = v2d_chamber_flow_gain(p, e, p_v);
+  return p_v;
+}
+
+double v2d_chamber_pressure_step_cavitating(const v2d_bridge_params* p, double e,
+                                            double spool_velocity, double p_now,
+                                            double bulk_modulus, double volume,
+                                            double h, double p_v,
+                                            double cavity_volume,
+                                            double* cavity_volume_next) {
+  double area_l = M_PI * p->R * p->R;
+  /* (V_l/B) p' = net - A_L x' + V_cav', backward Euler, first with the cavity closed */
+  chamber_ctx c = {p, e, area_l * spool_velocity + cavity_volume / h,
+                   h * bulk_modulus / volume, p_now};
+  double p1 = v2d_solve_decreasing(compressible_residual, &c, p_now, 0.5 * p->p_s,
+                                   1e-12 * p->p_s);
+  if (p1 >= p_v) {
+    *cavity_volume_next = 0.0;
+    return p1;
+  }
+  /* held at p_v: the cavity takes what the holes and the oil's compliance do not give */
+  double net = v2d_chamber_net_inflow(p, e, p_v, NULL);
+  double v1 = cavity_volume + h * (area_l * spool_velocity - net) +
+              (p_v - p_now) * volume / bulk_modulus;
+  *cavity_volume_next = v1 > 0.0 ? v1 : 0.0;
+  return p_v;
+}
+
+double v2d_jet_force(const v2d_bridge_params* p, double e, double p_c,
+                     double* d_de, double* d_dpc) {
+  double h_a, h_b;
+  v2d_opening_heights(p, e, &h_a, &h_b);
+  double k = p->jet_coef, dp_a = p->p_s - p_c;
+  double a_a = v2d_crescent_area(h_a, p->r_d), a_b = v2d_crescent_area(h_b, p->r_d);
+  if (d_de) {
+    /* dh_A/de = cos(beta), dh_B/de = -cos(beta) inside the clip range (chord 0 outside) */
+    *d_de = k * p->cos_beta * (v2d_crescent_chord(h_a, p->r_d) * fabs(dp_a) +
+                               v2d_crescent_chord(h_b, p->r_d) * fabs(p_c));
+  }
+  if (d_dpc) {
+    *d_dpc = -k * (a_a * (dp_a >= 0.0 ? 1.0 : -1.0) + a_b * (p_c >= 0.0 ? 1.0 : -1.0));
+  }
+  return k * (a_a * fabs(dp_a) - a_b * fabs(p_c));
+}
+
 double v2d_stepper_torque(double T_m, int Z, double i_a, double i_b,
                           double rotor_angle) {
   double za = Z * rotor_angle;
@@ -242,4 +382,51 @@ double v2d_coulomb(double F, double v, double v_scale, double* slope) {
   double t = tanh(v / v_scale);
   if (slope) *slope = F / v_scale * (1.0 - t * t);
   return -F * t;
+}
+
+double v2d_breakaway_friction(double T_s, double T_f, double w_s, double w,
+                              double* slope) {
+  static const double kCoulomb = 14.142135623730951;   /* 10 sqrt(2) */
+  double u = w / w_s, g = exp(-u * u);
+  double a = sqrt(2.0 * M_E) * (T_s - T_f);
+  double t = tanh(kCoulomb * u);
+  if (slope) *slope = (a * g * (1.0 - 2.0 * u * u) + T_f * kCoulomb * (1.0 - t * t)) / w_s;
+  return -(a * g * u + T_f * t);
+}
+
+double v2d_dead_zone(double phi, double a) {
+  if (phi > a) return phi - a;
+  if (phi < -a) return phi + a;
+  return 0.0;
+}
+
+void v2d_clearance_geometry(double R, double delta, double mu, double l_land,
+                            double* G, double* b_x, double* B_s) {
+  double circumference = M_PI * 2.0 * R;
+  *G = circumference * delta * delta * delta / (12.0 * mu * l_land);
+  *b_x = mu * circumference * l_land / delta;
+  *B_s = *b_x * R * R;
+}
+
+void v2d_phase_currents(double tau_e, double h, const double i_cmd[2],
+                        const double emf[2], const double i_now[2],
+                        double i_next[2], double i_mean[2]) {
+  if (tau_e <= 0.0) {             /* ideal current drive */
+    for (int k = 0; k < 2; k++) i_next[k] = i_mean[k] = i_cmd[k];
+    return;
+  }
+  double a = exp(-h / tau_e);
+  double w = tau_e / h * (1.0 - a);   /* mean of exp(-s/tau_e) over the step */
+  for (int k = 0; k < 2; k++) {
+    double base = i_cmd[k] + tau_e * emf[k];
+    i_next[k] = base + (i_now[k] - base) * a;
+    i_mean[k] = base + (i_now[k] - base) * w;
+  }
+}
+
+void v2d_back_emf(double emf_gain, int Z, double rotor_angle,
+                  double rotor_velocity, double g[2]) {
+  double za = Z * rotor_angle, k = emf_gain * rotor_velocity;
+  g[0] = k * sin(za);
+  g[1] = -k * cos(za);
 }

@@ -62,13 +62,21 @@ enum {
   ST_STEPPER_TORQUE,    /* electromagnetic torque T_e [N m] */
   ST_UNSTABLE,          /* set to 1 if a non-finite value appeared */
   ST_SLIDE_DV,          /* last step's change of spool velocity (Newton guess) */
+  ST_CAVITY_VOLUME,     /* cavitation: vapour cavity volume V_cav at t [m^3] */
+  ST_CAVITY_NEXT,       /* ... at t + h, found by the slide step (copied in advance) */
+  ST_EMF_A,             /* voltage_drive: back-EMF drive of the currents, frozen */
+  ST_EMF_B,             /*   at the step's start (used by advance) [1/s] */
+  ST_JET_FORCE,         /* flow_force: net jet force F_A - F_B of the step [N] */
   NSTATE
 };
 
 enum {
   P_R = 0, P_r_d, P_beta, P_h0, P_C_d, P_rho, P_p_s, P_G_l, P_L_V,
   P_bulk_modulus, P_oil_compressible, P_F_c, P_T_m, P_Z, P_T_d, P_tau_e,
-  P_T_f, P_T_L, P_valve_experiment, NPARAM
+  P_T_f, P_T_L, P_valve_experiment,
+  /* fidelity options, docs/physics.md 6.2 (0 = off) */
+  P_Re_c, P_mu, P_jet_coef, P_emf_gain, P_T_s, P_T_bf, P_w_s, P_cavitation, P_p_v,
+  NPARAM
 };
 
 static const char* kParamNames[NPARAM] = {
@@ -76,7 +84,10 @@ static const char* kParamNames[NPARAM] = {
   "valve2d/rho", "valve2d/p_s", "valve2d/G_l", "valve2d/L_V",
   "valve2d/bulk_modulus", "valve2d/oil_compressible", "valve2d/F_c",
   "valve2d/T_m", "valve2d/Z", "valve2d/T_d", "valve2d/tau_e", "valve2d/T_f",
-  "valve2d/T_L", "valve2d/valve_experiment"};
+  "valve2d/T_L", "valve2d/valve_experiment",
+  "valve2d/Re_c", "valve2d/mu", "valve2d/jet_coef", "valve2d/emf_gain",
+  "valve2d/breakaway_T_s", "valve2d/breakaway_T_f", "valve2d/breakaway_w_s",
+  "valve2d/cavitation", "valve2d/p_v"};
 
 typedef struct {
   int param_adr[NPARAM];
@@ -165,14 +176,19 @@ static v2d_bridge_params bridge_params(const mjModel* m,
   p.p_s = param(m, v, P_p_s);
   p.G_l = param(m, v, P_G_l);
   p.cos_beta = cos(p.beta);
+  p.Re_c = param(m, v, P_Re_c);
+  p.mu = param(m, v, P_mu);
+  p.jet_coef = param(m, v, P_jet_coef);
   return p;
 }
 
-/* mean phase current over the step window: ideal drive, or first-order coil
- * lag i' = (i_cmd - i)/tau_e integrated exactly over the step. */
+/* mean phase current over the step window: ideal drive, or the first-order
+ * lag i' = (i_cmd - i)/tau_e + g of coil_lag / voltage_drive integrated exactly
+ * over the step, with the back-EMF drive g (voltage_drive) frozen at the
+ * step's start and kept in the state for advance. */
 static void window_currents(const mjModel* m, const valve_instance* v,
-                            const mjData* d, const mjtNum* st, double* i_a,
-                            double* i_b) {
+                            const mjData* d, mjtNum* st, int Z, double rotor,
+                            double* i_a, double* i_b) {
   double tau = param(m, v, P_tau_e);
   double cmd_a = d->userdata[0], cmd_b = d->userdata[1];
   if (tau <= 0.0) {
@@ -180,10 +196,15 @@ static void window_currents(const mjModel* m, const valve_instance* v,
     *i_b = cmd_b;
     return;
   }
-  double h = m->opt.timestep;
-  double w = tau / h * (1.0 - exp(-h / tau));
-  *i_a = cmd_a + (st[ST_CURRENT_A] - cmd_a) * w;
-  *i_b = cmd_b + (st[ST_CURRENT_B] - cmd_b) * w;
+  double emf[2] = {0.0, 0.0}, emf_gain = param(m, v, P_emf_gain);
+  if (emf_gain != 0.0) v2d_back_emf(emf_gain, Z, rotor, d->qvel[v->dof_rotor], emf);
+  st[ST_EMF_A] = emf[0];
+  st[ST_EMF_B] = emf[1];
+  double cmd[2] = {cmd_a, cmd_b}, now[2] = {st[ST_CURRENT_A], st[ST_CURRENT_B]};
+  double next[2], mean[2];
+  v2d_phase_currents(tau, m->opt.timestep, cmd, emf, now, next, mean);
+  *i_a = mean[0];
+  *i_b = mean[1];
 }
 
 /* Spool angle at the middle of the step, t + h/2: imposed (valve experiment)
@@ -208,6 +229,9 @@ typedef struct {
   double lead, theta_mid, x0, v0, mass, h, f_spring, b_x, F_c;
   double p_c, k_c, s_fric;   /* p_c: guess in; outputs at the last evaluation */
   int compressible;          /* oil_compressibility: p_c is a state, held fixed */
+  int cavitation;            /* cavitation: p_c >= p_v with a cavity volume */
+  double p_v, cavity0;       /* vapour pressure, cavity volume at the step's start */
+  double cavity1, jet;       /* outputs: cavity volume at t+h, jet force F_A - F_B */
 } slide_step;
 
 static double slide_residual(const void* vctx, double v1, double* dgdv) {
@@ -215,7 +239,14 @@ static double slide_residual(const void* vctx, double v1, double* dgdv) {
   double area_l = M_PI * c->bp->R * c->bp->R;
   double e = c->lead * c->theta_mid - (c->x0 + 0.5 * c->h * v1);
   double k_c = INFINITY, k_x = 0.0, p = c->p_c;
-  if (!c->compressible) p = v2d_bridge_operating_point(c->bp, e, v1, c->p_c, &k_c, &k_x);
+  if (c->compressible) {
+    /* p_c is the oil column's state */
+  } else if (c->cavitation) {
+    p = v2d_cavitating_pressure(c->bp, e, v1, c->cavity0, c->h, c->p_v, c->p_c,
+                                &k_c, &k_x, &c->cavity1);
+  } else {
+    p = v2d_bridge_operating_point(c->bp, e, v1, c->p_c, &k_c, &k_x);
+  }
   double s_fric = 0.0, f_fric = 0.0;
   if (c->F_c != 0.0) f_fric = v2d_coulomb(c->F_c, v1, 1e-4, &s_fric);
   c->p_c = p;
@@ -224,7 +255,15 @@ static double slide_residual(const void* vctx, double v1, double* dgdv) {
   double force = area_l * p - 0.5 * area_l * c->bp->p_s + c->f_spring -
                  c->b_x * v1 + f_fric;
   /* exact slope d/dv1 of (force - inertia): dp/dv1 = -(A_L + K_x h/2)/K_c */
+  double dp_dv = -(area_l + 0.5 * c->h * k_x) / k_c;
   *dgdv = -(c->mass / c->h + c->b_x + area_l * (area_l + 0.5 * c->h * k_x) / k_c + s_fric);
+  if (c->bp->jet_coef != 0.0) {
+    /* flow_force, axial part cos(beta) (F_A - F_B), inside the implicit step */
+    double dj_de, dj_dp;
+    c->jet = v2d_jet_force(c->bp, e, p, &dj_de, &dj_dp);
+    force += c->bp->cos_beta * c->jet;
+    *dgdv += c->bp->cos_beta * (-0.5 * c->h * dj_de + dj_dp * dp_dv);
+  }
   return force - c->mass * (v1 - c->v0) / c->h;
 }
 
@@ -235,12 +274,13 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
   v2d_bridge_params bp = bridge_params(m, v);
   double area_l = M_PI * bp.R * bp.R, area_r = 0.5 * area_l;
   double lead = bp.R * tan(bp.beta);
+  int valve_experiment = param(m, v, P_valve_experiment) > 0.5;
 
   /* --- stepper: torque law (Eq. 5), detent (section 6), slip detection --- */
   int Z = (int)lrint(param(m, v, P_Z));
   double rotor = d->qpos[v->qpos_rotor];
   double i_a, i_b;
-  window_currents(m, v, d, st, &i_a, &i_b);
+  window_currents(m, v, d, st, Z, rotor, &i_a, &i_b);
   double t_e = v2d_stepper_torque(param(m, v, P_T_m), Z, i_a, i_b, rotor);
   double T_d = param(m, v, P_T_d);
   double t_detent = T_d != 0.0 ? -T_d * sin(4.0 * Z * rotor) : 0.0;
@@ -250,7 +290,7 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
   d->actuator_force[v->act_stepper] = t_e + t_detent -
       m->dof_damping[v->dof_rotor] * w_rotor - coupling_half;
   st[ST_STEPPER_TORQUE] = t_e;
-  if (param(m, v, P_valve_experiment) < 0.5) {
+  if (!valve_experiment) {
     double lag = Z * (d->userdata[2] - rotor);
     double teeth = nearbyint(lag / (2.0 * M_PI));
     if (teeth != st[ST_TOOTH_OFFSET]) {
@@ -258,16 +298,6 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
       st[ST_TOOTH_OFFSET] = teeth;
     }
   }
-
-  /* --- spool rotation: Coulomb friction and load torque (section 6) --- */
-  double w_spool = d->qvel[v->dof_spool];
-  double s_rot = 0.0, t_fric = 0.0, T_f = param(m, v, P_T_f);
-  if (T_f != 0.0) t_fric = v2d_coulomb(T_f, w_spool, 0.01, &s_rot);
-  double s_rot_used = d->ctrl[v->act_spool_damping];
-  d->ctrl[v->act_spool_damping] = s_rot;
-  d->actuator_force[v->act_spool] =
-      t_fric - param(m, v, P_T_L) + s_rot_used * w_spool -
-      m->dof_damping[v->dof_spool] * w_spool + coupling_half;
 
   /* --- hydraulic bridge on the spool slide (section 3) --- */
   double h = m->opt.timestep;
@@ -280,9 +310,11 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
                     (x0 - m->qpos_spring[v->qpos_slide]);
   double F_c = param(m, v, P_F_c);
   int compressible = param(m, v, P_oil_compressible) > 0.5;
+  int cavitation = param(m, v, P_cavitation) > 0.5;
   slide_step c = {&bp, lead, spool_angle_mid(m, v, d), x0, v0, mass, h,
                   f_spring, b_x, F_c, st[ST_CHAMBER_PRESSURE], 0.0, 0.0,
-                  compressible};
+                  compressible, cavitation, param(m, v, P_p_v),
+                  st[ST_CAVITY_VOLUME], 0.0, 0.0};
   /* guess: the last step's velocity change carried on; Newton converges
    * quadratically, so stopping when a step is below 1e-7 m/s leaves an error
    * far below that (x moves 2.5e-12 m a step at most: nothing measurable) */
@@ -292,14 +324,42 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
   st[ST_SLIDE_DV] = v1 - v0;
   double p_c = c.p_c;                      /* c holds the outputs at v1 */
   if (!compressible) st[ST_CHAMBER_PRESSURE] = p_c;
+  if (cavitation && !compressible) st[ST_CAVITY_NEXT] = c.cavity1;
   /* the force that makes MuJoCo's update land exactly on v1:
    * (mass + h b_x) (v1 - v0) = h (F + f_spring - b_x v0) */
   d->actuator_force[v->act_bridge] =
       (v1 - v0) * (mass + h * b_x) / h - f_spring + b_x * v0;
   st[ST_BRIDGE_FORCE] = area_l * p_c - area_r * bp.p_s;
 
+  /* --- spool rotation: frictions, load torque, flow-force torque (section 6) --- */
+  double w_spool = d->qvel[v->dof_spool];
+  double s_rot = 0.0, t_fric = 0.0, T_f = param(m, v, P_T_f);
+  if (T_f != 0.0) t_fric = v2d_coulomb(T_f, w_spool, 0.01, &s_rot);
+  double T_s = param(m, v, P_T_s);
+  if (T_s != 0.0) {
+    /* breakaway_friction: its slope goes implicit where it is >= 0 (the
+     * falling Stribeck branch stays explicit: a negative implicit damping
+     * could make the step's matrix indefinite) */
+    double s_bf;
+    t_fric += v2d_breakaway_friction(T_s, param(m, v, P_T_bf), param(m, v, P_w_s),
+                                     w_spool, &s_bf);
+    s_rot += s_bf;
+    if (s_rot < 0.0) s_rot = 0.0;
+  }
+  double t_jet = 0.0;
+  if (bp.jet_coef != 0.0) {
+    st[ST_JET_FORCE] = c.jet;
+    if (!valve_experiment) t_jet = -bp.R * sin(bp.beta) * c.jet;
+  }
+  double s_rot_used = d->ctrl[v->act_spool_damping];
+  d->ctrl[v->act_spool_damping] = s_rot;
+  d->actuator_force[v->act_spool] =
+      t_fric - param(m, v, P_T_L) + t_jet + s_rot_used * w_spool -
+      m->dof_damping[v->dof_spool] * w_spool + coupling_half;
+
   if (!isfinite(d->actuator_force[v->act_bridge]) ||
-      !isfinite(d->actuator_force[v->act_stepper])) {
+      !isfinite(d->actuator_force[v->act_stepper]) ||
+      !isfinite(d->actuator_force[v->act_spool])) {
     st[ST_UNSTABLE] = 1.0;
   }
 }
@@ -310,14 +370,20 @@ static void valve_advance(const mjModel* m, mjData* d, int instance) {
   double h = m->opt.timestep;
   double tau = param(m, v, P_tau_e);
   if (tau > 0.0) {
-    double a = exp(-h / tau);
-    st[ST_CURRENT_A] = d->userdata[0] + (st[ST_CURRENT_A] - d->userdata[0]) * a;
-    st[ST_CURRENT_B] = d->userdata[1] + (st[ST_CURRENT_B] - d->userdata[1]) * a;
+    double cmd[2] = {d->userdata[0], d->userdata[1]};
+    double emf[2] = {st[ST_EMF_A], st[ST_EMF_B]};
+    double now[2] = {st[ST_CURRENT_A], st[ST_CURRENT_B]}, next[2], mean[2];
+    v2d_phase_currents(tau, h, cmd, emf, now, next, mean);
+    st[ST_CURRENT_A] = next[0];
+    st[ST_CURRENT_B] = next[1];
   } else {
     st[ST_CURRENT_A] = d->userdata[0];
     st[ST_CURRENT_B] = d->userdata[1];
   }
-  if (param(m, v, P_oil_compressible) > 0.5) {
+  int cavitation = param(m, v, P_cavitation) > 0.5;
+  int compressible = param(m, v, P_oil_compressible) > 0.5;
+  if (cavitation && !compressible) st[ST_CAVITY_VOLUME] = st[ST_CAVITY_NEXT];
+  if (compressible) {
     v2d_bridge_params bp = bridge_params(m, v);
     double area_l = M_PI * bp.R * bp.R;
     double lead = bp.R * tan(bp.beta);
@@ -328,9 +394,18 @@ static void valve_advance(const mjModel* m, mjData* d, int instance) {
     if (volume < 1e-3 * area_l * param(m, v, P_L_V)) {
       volume = 1e-3 * area_l * param(m, v, P_L_V);
     }
-    st[ST_CHAMBER_PRESSURE] = v2d_chamber_pressure_step(
-        &bp, lead * theta - x, d->qvel[v->dof_slide], st[ST_CHAMBER_PRESSURE],
-        param(m, v, P_bulk_modulus), volume, h);
+    if (cavitation) {
+      double next;
+      st[ST_CHAMBER_PRESSURE] = v2d_chamber_pressure_step_cavitating(
+          &bp, lead * theta - x, d->qvel[v->dof_slide], st[ST_CHAMBER_PRESSURE],
+          param(m, v, P_bulk_modulus), volume, h, param(m, v, P_p_v),
+          st[ST_CAVITY_VOLUME], &next);
+      st[ST_CAVITY_VOLUME] = next;
+    } else {
+      st[ST_CHAMBER_PRESSURE] = v2d_chamber_pressure_step(
+          &bp, lead * theta - x, d->qvel[v->dof_slide], st[ST_CHAMBER_PRESSURE],
+          param(m, v, P_bulk_modulus), volume, h);
+    }
   }
   if (!isfinite(d->qpos[v->qpos_slide]) || !isfinite(d->qpos[v->qpos_rotor]) ||
       !isfinite(st[ST_CHAMBER_PRESSURE])) {
