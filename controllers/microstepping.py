@@ -9,7 +9,9 @@ most theta_v, clipped to the stroke:
 With theta_c[k] = (n + d) dtheta, n = floor(theta_c/dtheta), the field stands
 at (n+1) dtheta for the first d T of the sample and at n dtheta for the rest
 (`pwm`); `smooth` holds theta_m = theta_c[k] over the sample (the paper's
-continuous analysis). No computation delay.
+continuous analysis). No computation delay. The limiter starts from the rest
+command theta_c[-1] = theta_c0 (0: the null), and before t = 0 the field stands
+at theta_c0 on its PWM schedule (docs/physics.md 4, 7).
 
 The controller is open loop (it never reads the valve's state), so the whole
 field schedule is computed before the physics runs. For an integration step
@@ -90,12 +92,13 @@ class RateLimitedMicrostepper:
         """theta_v / T [rad/s]."""
         return self.theta_v / self.T
 
-    def rate_limited_command(self, u_samples: np.ndarray) -> np.ndarray:
-        """theta_c[k] from the sampled command u(t_k) (sequential: the limiter has memory)."""
+    def rate_limited_command(self, u_samples: np.ndarray, rest: float = 0.0) -> np.ndarray:
+        """theta_c[k] from the sampled command u(t_k), starting from theta_c[-1] = rest
+        (sequential: the limiter has memory)."""
         u = np.asarray(u_samples, dtype=float)
         out = np.empty_like(u)
         limit = self.N_0 * self.dtheta
-        c = 0.0
+        c = float(rest)
         tv = self.theta_v
         for k, uk in enumerate(u.tolist()):
             step = uk - c
@@ -111,14 +114,15 @@ class RateLimitedMicrostepper:
             out[k] = c
         return out
 
-    def schedule(self, command, duration: float) -> FieldSchedule:
-        """The field schedule for `command` (a callable u(t) on arrays) over [0, duration]."""
+    def schedule(self, command, duration: float, rest: float = 0.0) -> FieldSchedule:
+        """The field schedule for `command` (a callable u(t) on arrays) over [0, duration],
+        the limiter and the field starting from the rest command theta_c0 = `rest` [rad]."""
         n_samples = int(np.floor(duration / self.T + 1e-9)) + 1
         tk = np.arange(n_samples) * self.T
-        theta_c = self.rate_limited_command(command(tk))
+        theta_c = self.rate_limited_command(command(tk), rest)
         if self.mode == "smooth":
             bp = np.concatenate([[-1.0], tk, [tk[-1] + self.T]])
-            values = np.concatenate([[0.0], theta_c, [theta_c[-1]]])
+            values = np.concatenate([[rest], theta_c, [theta_c[-1]]])
             return FieldSchedule(bp, values, tk, theta_c)
         q = theta_c / self.dtheta
         n = np.floor(q)
@@ -126,8 +130,16 @@ class RateLimitedMicrostepper:
         edges = tk + d * self.T
         bp = np.empty(2 * n_samples + 2)
         values = np.empty(2 * n_samples + 2)
-        bp[0], values[0] = -1.0, 0.0            # field rests at 0 before t = 0
+        bp[0], values[0] = -1.0, rest           # the field rests at theta_c0 before t = 0
         bp[1:-1:2], values[1:-1:2] = tk, (n + 1) * self.dtheta
         bp[2:-1:2], values[2:-1:2] = edges, n * self.dtheta
         bp[-1], values[-1] = tk[-1] + self.T, n[-1] * self.dtheta
+        q0 = rest / self.dtheta
+        n0 = np.floor(q0)
+        if q0 != n0:
+            # theta_c0 between two steps: its PWM schedule over the sample before t = 0
+            pre_bp = [-1.0, -self.T, -self.T + (q0 - n0) * self.T]
+            pre_values = [n0 * self.dtheta, (n0 + 1) * self.dtheta, n0 * self.dtheta]
+            bp = np.concatenate([pre_bp, bp[1:]])
+            values = np.concatenate([pre_values, values[1:]])
         return FieldSchedule(bp, values, tk, theta_c)

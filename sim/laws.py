@@ -10,6 +10,10 @@ Equations (docs/physics.md sections 2-3):
     Q = C_d A sign(dp) sqrt(2 |dp| / rho)                      orifice flow
     A_L x' = Q_A - Q_B - G_l p_c                               continuity -> p_c
     T_e = T_m sin(Z (theta_m - theta_r))                       paper Eq. 5
+
+and the fidelity options of docs/physics.md 6.2 (flow force, laminar transition,
+clearance geometry, phase currents with back-EMF, breakaway friction, backlash's
+dead zone, cavitation); each wrapper's docstring gives its equation.
 """
 from __future__ import annotations
 
@@ -22,8 +26,17 @@ from .native import BridgeParams, library
 from .parameters import ValveParameters
 
 
-def bridge_params(p: ValveParameters, leakage: float = 0.0) -> BridgeParams:
-    return BridgeParams(p.R, p.r_d, p.beta, p.h0, p.C_d, p.rho, p.p_s, leakage, math.cos(p.beta))
+def bridge_params(p: ValveParameters, leakage: float = 0.0, Re_c: float = 0.0,
+                  jet_coef: float = 0.0) -> BridgeParams:
+    """The C laws' bridge parameters: leak G_l, laminar_transition's Re_c (0: turbulent
+    law) and flow_force's k_f 2 C_d cos(phi_j) (0: no jet force)."""
+    return BridgeParams(p.R, p.r_d, p.beta, p.h0, p.C_d, p.rho, p.p_s, leakage, math.cos(p.beta),
+                        Re_c, p.mu, jet_coef)
+
+
+def jet_coefficient(p: ValveParameters, phi_j: float, k_f: float) -> float:
+    """k_f 2 C_d cos(phi_j): F = jet_coef A(h) |dp| for each crescent (docs/physics.md 6.2)."""
+    return k_f * 2.0 * p.C_d * math.cos(phi_j)
 
 
 def crescent_area(h, r_d: float):
@@ -50,12 +63,101 @@ def orifice_flow(C_d: float, area: float, dp: float, rho: float) -> float:
 
 
 def chamber_pressure(p: ValveParameters, e: float, spool_velocity: float = 0.0,
-                     leakage: float = 0.0) -> tuple[float, float]:
-    """Incompressible chamber pressure p_c [Pa] and K_c = -d(Q_A-Q_B-G_l p_c)/dp_c."""
+                     leakage: float = 0.0, Re_c: float = 0.0) -> tuple[float, float]:
+    """Incompressible chamber pressure p_c [Pa] and K_c = -d(Q_A-Q_B-G_l p_c)/dp_c
+    (laminar_transition's orifice law when Re_c > 0)."""
     kc = ctypes.c_double()
-    pc = library().v2d_chamber_pressure(ctypes.byref(bridge_params(p, leakage)), float(e),
+    pc = library().v2d_chamber_pressure(ctypes.byref(bridge_params(p, leakage, Re_c)), float(e),
                                         float(spool_velocity), 0.5 * p.p_s, ctypes.byref(kc))
     return pc, kc.value
+
+
+def chamber_net_inflow(p: ValveParameters, e: float, p_c: float, leakage: float = 0.0,
+                       Re_c: float = 0.0) -> float:
+    """Q_A - Q_B - G_l p_c [m^3/s] at the error e and chamber pressure p_c."""
+    return library().v2d_chamber_net_inflow(ctypes.byref(bridge_params(p, leakage, Re_c)), float(e),
+                                            float(p_c), None)
+
+
+def crescent_perimeter(h: float, r_d: float) -> float:
+    """Wetted perimeter of the crescent, arc plus chord: 2 r_d acos(1 - h/r_d) + 2 sqrt(2 r_d h - h^2) [m]."""
+    return library().v2d_crescent_perimeter(float(h), r_d)
+
+
+def laminar_orifice_flow(p: ValveParameters, h: float, dp: float, Re_c: float) -> float:
+    """laminar_transition (docs/physics.md 6.2; Simscape's orifices): the flow of a crescent
+    opened to h under the drop dp,
+    Q = C_d A sqrt(2/rho) dp / (dp^2 + p_cr^2)^(1/4),  p_cr = (rho/2) (Re_c nu / (C_d D_H))^2,
+    D_H = 4 A/P, nu = mu/rho [m^3/s]."""
+    area = crescent_area(h, p.r_d)
+    return library().v2d_orifice_flow_laminar(p.C_d, area, crescent_perimeter(h, p.r_d), float(dp), p.rho,
+                                              p.mu, Re_c)
+
+
+def flow_force(p: ValveParameters, e: float, p_c: float, phi_j: float = 1.2043,
+               k_f: float = 1.0) -> tuple[float, float]:
+    """flow_force (docs/physics.md 6.2; Merritt 5-3): the jets' axial force on the slide and
+    torque on the spool rotation at the error e and chamber pressure p_c,
+    F_flow,x = cos(beta) (F_A - F_B),  T_flow,theta = -R sin(beta) (F_A - F_B),
+    F_A = k_f 2 C_d A(h_A) |p_s - p_c| cos(phi_j),  F_B = k_f 2 C_d A(h_B) |p_c| cos(phi_j)."""
+    bp = bridge_params(p, jet_coef=jet_coefficient(p, phi_j, k_f))
+    net = library().v2d_jet_force(ctypes.byref(bp), float(e), float(p_c), None, None)
+    return math.cos(p.beta) * net, -p.R * math.sin(p.beta) * net
+
+
+def breakaway_friction(T_s: float, T_f: float, w_s: float, w: float) -> tuple[float, float]:
+    """breakaway_friction (docs/physics.md 6.2): the torque
+    -[sqrt(2e) (T_s - T_f) exp(-(w/w_s)^2) (w/w_s) + T_f tanh(10 sqrt(2) w/w_s)] [N m]
+    and its slope -dT/dw [N m s/rad] (negative on the falling Stribeck branch)."""
+    slope = ctypes.c_double()
+    torque = library().v2d_breakaway_friction(T_s, T_f, w_s, float(w), ctypes.byref(slope))
+    return torque, slope.value
+
+
+def dead_zone(phi: float, half_width: float) -> float:
+    """coupling_backlash's spring law dz(phi, a): phi - a above a, phi + a below -a, 0 between."""
+    return library().v2d_dead_zone(float(phi), half_width)
+
+
+def clearance_geometry(p: ValveParameters, l_land: float) -> tuple[float, float, float]:
+    """clearance_geometry (docs/physics.md 6.2; Merritt 4-5): the annulus leak coefficient
+    G = pi 2R delta^3/(12 mu l_land) [m^3/(s Pa)], and the Couette shear of the film,
+    b_x = mu pi 2R l_land/delta [N s/m], B_s = b_x R^2 [N m s/rad]."""
+    g, bx, bs = ctypes.c_double(), ctypes.c_double(), ctypes.c_double()
+    library().v2d_clearance_geometry(p.R, p.delta, p.mu, l_land, ctypes.byref(g), ctypes.byref(bx),
+                                     ctypes.byref(bs))
+    return g.value, bx.value, bs.value
+
+
+def phase_currents(tau_e: float, h: float, command, emf, now) -> tuple[tuple, tuple]:
+    """One step of i' = (i_cmd - i)/tau_e + g with i_cmd and the back-EMF drive g held
+    (coil_lag, voltage_drive): the normalised currents (i_A, i_B) at the step's end and
+    their mean over the step."""
+    arr = ctypes.c_double * 2
+    nxt, mean = arr(), arr()
+    library().v2d_phase_currents(tau_e, h, arr(*command), arr(*emf), arr(*now), nxt, mean)
+    return tuple(nxt), tuple(mean)
+
+
+def back_emf(emf_gain: float, Z: int, rotor_angle: float, rotor_velocity: float) -> tuple[float, float]:
+    """voltage_drive's loop 3: g = emf_gain theta_r' (sin(Z theta_r), -cos(Z theta_r)),
+    emf_gain = K_b^2/(L_ph T_m) [1/rad]."""
+    g = (ctypes.c_double * 2)()
+    library().v2d_back_emf(emf_gain, int(Z), float(rotor_angle), float(rotor_velocity), g)
+    return g[0], g[1]
+
+
+def cavitating_pressure(p: ValveParameters, e: float, spool_velocity: float, cavity_volume: float,
+                        h: float, p_v: float, leakage: float = 0.0) -> tuple[float, float]:
+    """cavitation (docs/physics.md 6.2), one backward-Euler step of the cavity: the chamber
+    pressure max(p*, p_v), p* the continuity root for the demand A_L x' + V_cav/h, and the
+    cavity volume at the step's end [m^3] (0 unless p* < p_v)."""
+    kc, kx, nxt = ctypes.c_double(), ctypes.c_double(), ctypes.c_double()
+    pc = library().v2d_cavitating_pressure(ctypes.byref(bridge_params(p, leakage)), float(e),
+                                           float(spool_velocity), float(cavity_volume), h, p_v,
+                                           0.5 * p.p_s, ctypes.byref(kc), ctypes.byref(kx),
+                                           ctypes.byref(nxt))
+    return pc, nxt.value
 
 
 def quasi_static_spool_velocity(p: ValveParameters, e: float, x: float = 0.0,

@@ -57,9 +57,10 @@ class PhysicsSetup:
     """What the model needs beyond the nominal parameters: the effective values
     after the effects that change a nominal parameter, and the plugin extras."""
 
-    params: ValveParameters          # effective (supply_pressure, coupling_compliance applied)
+    params: ValveParameters          # effective (supply_pressure, coupling_compliance, clearance_geometry applied)
     numerics: dict[str, float]       # plugin numerics by docs/physics.md name
-    sensor: dict[str, float]         # tau_x, tau_theta, k_x, k_theta
+    sensor: dict[str, float]         # tau_x, tau_theta, k_x, k_theta, f_x, f_theta
+    backlash: float = 0.0            # coupling_backlash's total dead band b_l [rad] (the tendon's)
 
 
 def physics_setup(params: ValveParameters, effects: tuple[Effect, ...] = (),
@@ -67,6 +68,10 @@ def physics_setup(params: ValveParameters, effects: tuple[Effect, ...] = (),
     if experiment not in EXPERIMENTS:
         raise Valve2dError(f"unknown experiment '{experiment}' (known: {', '.join(EXPERIMENTS)})")
     eff = {e.name: e.params for e in effects}
+    if "coil_lag" in eff and "voltage_drive" in eff:
+        raise Valve2dError("effects coil_lag and voltage_drive cannot be on together: both set the "
+                           "phase currents (coil_lag is voltage_drive without back-EMF, "
+                           "tau_e = L_ph/(R_ph (1 + K_e)))")
     overrides = {}
     if "supply_pressure" in eff:
         overrides["p_s"] = eff["supply_pressure"]["p_s"]
@@ -75,23 +80,69 @@ def physics_setup(params: ValveParameters, effects: tuple[Effect, ...] = (),
     if "oil_compressibility" in eff:
         overrides["bulk_modulus"] = eff["oil_compressibility"]["bulk_modulus"]
     p = params.replace(**overrides) if overrides else params
+    leak = eff.get("clearance_leakage", {}).get("G_l", 0.0)
+    if "clearance_geometry" in eff:
+        p, g_clearance = _clearance_film(p, eff["clearance_geometry"]["l_land"])
+        leak += g_clearance
+    tau_e = eff.get("coil_lag", {}).get("tau_e", 0.0)
+    emf_gain = 0.0
+    if "voltage_drive" in eff:
+        vd = eff["voltage_drive"]
+        tau_e = vd["L_ph"] / (vd["R_ph"] * (1.0 + vd["K_e"]))     # docs/physics.md 6.2
+        emf_gain = vd["K_b"] ** 2 / (vd["L_ph"] * p.T_m)
+    jet = 0.0
+    if "flow_force" in eff:
+        from .laws import jet_coefficient
+
+        jet = jet_coefficient(p, eff["flow_force"]["phi_j"], eff["flow_force"]["k_f"])
+    breakaway = eff.get("breakaway_friction", {})
+    p_v = eff.get("cavitation", {}).get("p_v", -1e5)
+    if "cavitation" in eff and not p_v < 0.5 * p.p_s:
+        raise Valve2dError(f"effect cavitation: p_v = {p_v:g} Pa must be below half the supply pressure "
+                           f"p_s/2 = {0.5 * p.p_s:g} Pa (the chamber's pressure at the null)")
     numerics = {
         "R": p.R, "r_d": p.r_d, "beta": p.beta, "h0": p.h0, "C_d": p.C_d, "rho": p.rho,
         "p_s": p.p_s, "L_V": p.L_V, "bulk_modulus": p.bulk_modulus,
         "T_m": p.T_m, "Z": float(p.Z),
-        "G_l": eff.get("clearance_leakage", {}).get("G_l", 0.0),
+        "G_l": leak,
         "oil_compressible": 1.0 if "oil_compressibility" in eff else 0.0,
         "F_c": eff.get("spool_friction", {}).get("F_c", 0.0),
         "T_d": eff.get("detent_torque", {}).get("T_d", 0.0),
-        "tau_e": eff.get("coil_lag", {}).get("tau_e", 0.0),
+        "tau_e": tau_e,
         "T_f": eff.get("rotary_friction", {}).get("T_f", 0.0),
         "T_L": eff.get("load_torque", {}).get("T_L", 0.0),
         "valve_experiment": 1.0 if experiment == "valve" else 0.0,
+        "Re_c": eff.get("laminar_transition", {}).get("Re_c", 0.0),
+        "mu": p.mu,
+        "jet_coef": jet,
+        "emf_gain": emf_gain,
+        "breakaway_T_s": breakaway.get("T_s", 0.0),
+        "breakaway_T_f": breakaway.get("T_f", 0.0),
+        "breakaway_w_s": breakaway.get("w_s", 0.1),
+        "cavitation": 1.0 if "cavitation" in eff else 0.0,
+        "p_v": p_v,
     }
-    sensor = {"tau_x": 0.0, "tau_theta": 0.0, "k_x": 1.0, "k_theta": 1.0}
+    sensor = {"tau_x": 0.0, "tau_theta": 0.0, "k_x": 1.0, "k_theta": 1.0, "f_x": 0.0, "f_theta": 0.0}
     sensor.update(eff.get("sensor_delay", {}))
     sensor.update(eff.get("sensor_gain", {}))
-    return PhysicsSetup(p, numerics, sensor)
+    sensor.update(eff.get("sensor_lowpass", {}))
+    return PhysicsSetup(p, numerics, sensor, eff.get("coupling_backlash", {}).get("b_l", 0.0))
+
+
+def _clearance_film(p: ValveParameters, l_land: float) -> tuple[ValveParameters, float]:
+    """clearance_geometry (docs/physics.md 6.2): b_x and B_s from the land's oil film replace
+    the nominal ones; returns the parameters and the film's leak coefficient."""
+    from .laws import clearance_geometry
+
+    if p.delta <= 0.0:
+        raise Valve2dError("effect clearance_geometry needs a radial clearance delta > 0 m "
+                           f"(delta = {p.delta:g} m)")
+    g, b_x, B_s = clearance_geometry(p, l_land)
+    try:
+        return p.replace(b_x=b_x, B_s=B_s), g
+    except Valve2dError as exc:
+        raise Valve2dError(f"effect clearance_geometry: l_land = {l_land:g} m with delta = {p.delta:g} m "
+                           f"gives a shear outside the parameter ranges ({exc})") from None
 
 
 def stability_limit(setup: PhysicsSetup) -> tuple[float, str]:
@@ -115,6 +166,15 @@ def stability_limit(setup: PhysicsSetup) -> tuple[float, str]:
         modes["oil column at the smallest chamber"] = stiffest_oil_column(p)
     name, omega = max(modes.items(), key=lambda kv: kv[1])
     limit, which = 2.0 / omega, name
+    if n["emf_gain"] > 0.0:
+        # voltage_drive's back-EMF damping B_emf = K_b^2/(R_ph (1 + K_e)) = emf_gain T_m tau_e acts
+        # explicitly (EMF frozen over a step) on the rotor against its stiffness T_m Z + k_t:
+        # semi-implicit Euler is stable for h^2 w^2 + 2 h B/J_r < 4
+        gamma = n["emf_gain"] * p.T_m * n["tau_e"] / j_r
+        w2 = (p.T_m * p.Z + p.k_t) / j_r
+        emf_limit = (math.sqrt(gamma**2 + 4.0 * w2) - gamma) / w2
+        if emf_limit < limit:
+            limit, which = emf_limit, "back-EMF damping of the rotor (voltage_drive)"
     tau_v = valve_time_constant(p)
     if tau_v < limit:
         limit, which = tau_v, "valve time constant tau_v"
@@ -205,10 +265,14 @@ def _build_model(params, effects, experiment, dt, scene):
     coupling = m.tendon("coupling").id
     m.tendon_stiffness[coupling] = p.k_t
     m.tendon_damping[coupling] = 0.5 * p.c_t   # trapezoidal, as above
+    if setup.backlash > 0.0:
+        # coupling_backlash: the tendon's own spring dead band, k_t dz(theta_r - theta, b_l/2)
+        m.tendon_lengthspring[coupling] = (-0.5 * setup.backlash, 0.5 * setup.backlash)
     for name, value in setup.numerics.items():
         m.numeric(f"valve2d/{name}").data[0] = value
-    # the implicit-friction helper actuator (group 3) is only needed with rotary_friction
-    m.opt.disableactuator = 0 if setup.numerics["T_f"] > 0 else (1 << 3)
+    # the implicit-friction helper actuator (group 3) is only needed with a spool friction
+    frictions = setup.numerics["T_f"] > 0 or setup.numerics["breakaway_T_s"] > 0
+    m.opt.disableactuator = 0 if frictions else (1 << 3)
     # recompute the model's derived constants from the new inertias (measured: without
     # this MuJoCo 4.0.1 keeps the compiled J_r in the mass matrix)
     mujoco.mj_setConst(m, scratch_data(m)[0])
@@ -234,10 +298,21 @@ def state_offsets(m: mujoco.MjModel) -> dict[str, int]:
             "plugin": before(S.mjSTATE_PLUGIN)}
 
 
-def initial_state(m: mujoco.MjModel) -> np.ndarray:
-    """The valve at rest at the null (FULLPHYSICS state after mj_resetData)."""
+def initial_state(m: mujoco.MjModel, rest=None) -> np.ndarray:
+    """The FULLPHYSICS state of the valve at rest: at the null (mj_resetData) or, given a
+    `rest.RestState`, at that static equilibrium (docs/physics.md 7): angles, x, the chamber
+    pressure and the phase currents; the cavity closed."""
     d = scratch_data(m)[0]
     mujoco.mj_resetData(m, d)
+    if rest is not None:
+        d.qpos[m.joint("spool_slide").qposadr[0]] = rest.x
+        if m.numeric("valve2d/valve_experiment").data[0] < 0.5:   # the spool hinge is free
+            d.qpos[m.joint("rotor").qposadr[0]] = rest.rotor_angle
+            d.qpos[m.joint("spool_rotation").qposadr[0]] = rest.spool_angle
+        layout, base = plugin_state_layout(), m.plugin_stateadr[0]
+        d.plugin_state[base + layout["current_a"]] = rest.currents[0]
+        d.plugin_state[base + layout["current_b"]] = rest.currents[1]
+        d.plugin_state[base + layout["chamber_pressure"]] = rest.chamber_pressure
     size = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     state = np.empty(size)
     mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)

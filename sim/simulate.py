@@ -25,6 +25,7 @@ from .errors import NumericalInstability, Valve2dError
 from .measurement import measured
 from .model import build_model, initial_state, plugin_state_layout, scratch_data, state_offsets
 from .parameters import PAPER, ValveParameters
+from .rest import rest_state
 
 # Each step the rollout writes ctrl (zeros: the plugin's implicit-damping slopes are
 # rewritten from the state every step, so no value leaks from one run into the next)
@@ -43,6 +44,9 @@ class Run:
     mode: str = "pwm"
     dt: float | None = None
     label: str = ""
+    # theta_c0 [rad] (docs/physics.md 4, 7): the command the valve rests at before t = 0 (the
+    # field's and the limiter's start; on `valve`, the imposed spool angle before t = 0)
+    rest_command: float = 0.0
 
 
 @dataclass
@@ -85,7 +89,7 @@ def _controls(run: Run, setup, n_steps: int, h: float) -> tuple[np.ndarray, obje
         ctrl[:, 3] = run.command(centres + 0.5 * h)
         return ctrl, None
     controller = RateLimitedMicrostepper.from_parameters(p, run.mode)
-    schedule = controller.schedule(run.command, run.duration + h)
+    schedule = controller.schedule(run.command, run.duration + h, run.rest_command)
     cos_m, sin_m, mean_angle = schedule.window_means(centres, h, p.Z)
     ctrl[:, 0], ctrl[:, 1], ctrl[:, 2] = cos_m, sin_m, mean_angle
     return ctrl, schedule
@@ -100,11 +104,13 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -
     for run in runs:
         if not (math.isfinite(run.duration) and run.duration > 0):
             raise Valve2dError(f"--duration = {run.duration} s must be positive")
+        _check_rest_command(run)
         m, setup = build_model(run.params, run.effects, run.experiment, run.dt)
         h = m.opt.timestep
         n_steps = int(round(run.duration / h))
         ctrl, schedule = _controls(run, setup, n_steps, h)
-        prepared.append((run, m, setup, ctrl, schedule, n_steps))
+        rest = rest_state(setup, run.experiment, run.rest_command)
+        prepared.append((run, m, setup, ctrl, schedule, n_steps, rest))
 
     results: list[SimulationResult | None] = [None] * len(runs)
     groups: dict[int, list[int]] = {}
@@ -114,7 +120,7 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -
     for n_steps, members in groups.items():
         models = [prepared[i][1] for i in members]
         datas = scratch_data(models[0], min(nthread, len(members)))
-        init = np.stack([initial_state(mj) for mj in models])
+        init = np.stack([initial_state(prepared[i][1], prepared[i][6]) for i in members])
         nu = models[0].nu
         control = np.stack([np.hstack([np.zeros((n_steps, nu)), prepared[i][3]]) for i in members])
         with mujoco.rollout.Rollout(nthread=len(datas) if len(datas) > 1 else 0) as pool:
@@ -131,8 +137,17 @@ def simulate(run: Run) -> SimulationResult:
     return simulate_batch([run], nthread=1)[0]
 
 
+def _check_rest_command(run: Run) -> None:
+    value, stroke = run.rest_command, run.params.full_stroke
+    if not (isinstance(value, (int, float)) and math.isfinite(value)):
+        raise Valve2dError(f"rest command = {value!r} rad must be a finite angle")
+    if abs(value) > stroke * (1 + 1e-12):
+        raise Valve2dError(f"rest command = {value:g} rad is beyond the full stroke N_0*dtheta = "
+                           f"{stroke:g} rad")
+
+
 def _result(item, init, states, off, layout) -> SimulationResult:
-    run, m, setup, ctrl, schedule, n_steps = item
+    run, m, setup, ctrl, schedule, n_steps, rest = item
     h = m.opt.timestep
     states = np.vstack([init[None, :], states])
     t = np.arange(n_steps + 1) * h
@@ -158,15 +173,23 @@ def _result(item, init, states, off, layout) -> SimulationResult:
         idx = np.clip(np.searchsorted(schedule.command_times, t, side="right") - 1, 0, None)
         command_angle = schedule.command[idx]
     # p_c is computed during the step that starts at t_i: states[i+1] holds it
-    pressure = np.concatenate([ps[1:, layout["chamber_pressure"]], ps[-1:, layout["chamber_pressure"]]])
+    def step_output(name):
+        return np.concatenate([ps[1:, layout[name]], ps[-1:, layout[name]]])
+
+    pressure = step_output("chamber_pressure")
+    extras = {}
+    if setup.numerics["cavitation"] > 0.5:
+        extras["cavity_volume"] = ps[:, layout["cavity_volume"]].copy()   # V_cav(t_i) [m^3]
+    if setup.numerics["jet_coef"] != 0.0:
+        extras["jet_force"] = step_output("jet_force")                     # F_A - F_B [N]
     s = setup.sensor
     return SimulationResult(
         run=run, t=t, u=u,
-        theta=measured(t, theta_true, s["tau_theta"], s["k_theta"]),
-        x=measured(t, x_true, s["tau_x"], s["k_x"]),
+        theta=measured(t, theta_true, s["tau_theta"], s["k_theta"], s["f_theta"], rest.spool_angle),
+        x=measured(t, x_true, s["tau_x"], s["k_x"], s["f_x"], rest.x),
         theta_true=theta_true, x_true=x_true, field_angle=field_angle,
         command_angle=command_angle, rotor_angle=q[:, qa["rotor"]],
-        chamber_pressure=pressure, slips=ps[:, layout["slips"]].copy(), dt=h,
+        chamber_pressure=pressure, slips=ps[:, layout["slips"]].copy(), dt=h, extras=extras,
     )
 
 
