@@ -160,28 +160,42 @@ def stability_limit(setup: PhysicsSetup) -> tuple[float, str]:
     k_mag = p.T_m * p.Z + 4 * p.Z * n["T_d"]
     modes = {
         "stepper magnetic stiffness": math.sqrt(k_mag / p.J_g),
-        "coupling torsion": math.sqrt(p.k_t * (1.0 / j_r + 1.0 / p.J_s)),
+        "coupling torsion": coupling_torsion_frequency(p),
     }
     if n["oil_compressible"] > 0.5:
         modes["oil column at the smallest chamber"] = stiffest_oil_column(p)
     name, omega = max(modes.items(), key=lambda kv: kv[1])
     limit, which = 2.0 / omega, name
     if n["emf_gain"] > 0.0:
-        # voltage_drive's back-EMF damping B_emf = K_b^2/(R_ph (1 + K_e)) = emf_gain T_m tau_e acts
-        # explicitly (EMF frozen over a step) on the rotor against its stiffness T_m Z + k_t:
-        # semi-implicit Euler is stable for h^2 w^2 + 2 h B/J_r < 4
-        gamma = n["emf_gain"] * p.T_m * n["tau_e"] / j_r
-        w2 = (p.T_m * p.Z + p.k_t) / j_r
-        emf_limit = (math.sqrt(gamma**2 + 4.0 * w2) - gamma) / w2
-        if emf_limit < limit:
-            limit, which = emf_limit, "back-EMF damping of the rotor (voltage_drive)"
+        for emf_limit, emf_mode in _back_emf_limits(p, n["emf_gain"], n["tau_e"]):
+            if emf_limit < limit:
+                limit, which = emf_limit, emf_mode
     tau_v = valve_time_constant(p)
     if tau_v < limit:
         limit, which = tau_v, "valve time constant tau_v"
     return limit, which
 
 
-_OIL_COLUMN_ACCURACY = 0.2   # omega_h * dt when oil_compressibility is on and dt is not given
+def _back_emf_limits(p: ValveParameters, emf_gain: float, tau_e: float):
+    """Stability bounds of voltage_drive's back-EMF, which acts through the EMF frozen at each
+    step's start (explicit in the rotor speed), as (limit [s], mode) pairs (conservative:
+    measured 1.5-2.5x below the real bounds):
+    - its damping B_emf = K_b^2/(R_ph (1 + K_e)) = emf_gain T_m tau_e on the rotor against the
+      rotor's stiffness T_m Z + k_t: semi-implicit Euler is stable for h^2 w^2 + 2 h B/J_r < 4;
+    - the rotor-inductance loop omega_em = K_b/sqrt(J_r L_ph) = sqrt(emf_gain T_m/J_r), when
+      underdamped, integrated like explicit Euler: stable for h < 2 zeta/omega_em =
+      (1/tau_e + B_r/J_r)/omega_em^2."""
+    j_r = p.J_r
+    gamma = emf_gain * p.T_m * tau_e / j_r
+    w2 = (p.T_m * p.Z + p.k_t) / j_r
+    yield (math.sqrt(gamma**2 + 4.0 * w2) - gamma) / w2, "back-EMF damping of the rotor (voltage_drive)"
+    w_em2 = emf_gain * p.T_m / j_r
+    decay = 1.0 / tau_e + p.B_r / j_r
+    if decay < 2.0 * math.sqrt(w_em2):
+        yield decay / w_em2, "rotor-inductance loop of the back-EMF (voltage_drive)"
+
+
+_RUNG_MODE_ACCURACY = 0.2   # omega * dt of a rung stiff oscillator when dt is not given
 
 
 def hydraulic_natural_frequency(p: ValveParameters, x: float = 0.0) -> float:
@@ -199,14 +213,29 @@ def stiffest_oil_column(p: ValveParameters, overshoot: float = 1.0) -> float:
     return hydraulic_natural_frequency(p, x_end)
 
 
+def coupling_torsion_frequency(p: ValveParameters) -> float:
+    """sqrt(k_t (1/J_r + 1/J_s)) [rad/s]: the rotor and spool twisting against each other
+    on the coupling (2.7 kHz for the default set)."""
+    return math.sqrt(p.k_t * (1.0 / p.J_r + 1.0 / p.J_s))
+
+
 def default_timestep(setup: PhysicsSetup) -> float:
-    """The certified DEFAULT_TIMESTEP_S, or, with oil_compressibility on, the largest
-    T/n with omega_h dt <= 0.2: the semi-implicit oil-column update is only first-order
-    accurate and the 5-12 kHz mode must be resolved (measured: at omega_h dt = 0.84 the
-    x error exceeds the effect itself)."""
+    """The certified DEFAULT_TIMESTEP_S, or the largest T/n that resolves a stiff oscillator
+    an effect rings, omega dt <= 0.2:
+    - oil_compressibility: the oil column at the smallest chamber (the semi-implicit
+      update is only first-order accurate; measured: at omega_h dt = 0.84 the x error
+      exceeds the effect itself);
+    - coupling_backlash: the coupling's torsion, struck at every crossing of the play
+      (measured on a 25 % step with b_l = 1.7 mrad: 2.1 % NRMSE on theta at 25 us,
+      omega dt = 0.43; 0.38 % at 12.5 us)."""
     dt = DEFAULT_TIMESTEP_S
+    omega = 0.0
     if setup.numerics["oil_compressible"] > 0.5:
-        wanted = _OIL_COLUMN_ACCURACY / stiffest_oil_column(setup.params)
+        omega = stiffest_oil_column(setup.params)
+    if setup.backlash > 0.0:
+        omega = max(omega, coupling_torsion_frequency(setup.params))
+    if omega > 0.0:
+        wanted = _RUNG_MODE_ACCURACY / omega
         if wanted < dt:
             dt = setup.params.T / math.ceil(setup.params.T / wanted)
     return dt
