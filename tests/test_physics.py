@@ -482,3 +482,290 @@ def test_sensor_gain_scales_the_measured_signals():
     np.testing.assert_allclose(scaled.x, 1.1 * base.x, rtol=1e-12)
     np.testing.assert_allclose(scaled.theta, 0.95 * base.theta, rtol=1e-12)
     np.testing.assert_array_equal(scaled.theta_true, base.theta_true)
+
+
+# ---------------------------------------------------------------------------
+# fidelity options of a real spool valve (docs/physics.md 6.2): closed forms, limits and
+# physical signatures
+# ---------------------------------------------------------------------------
+def mid_step_error(r):
+    """e = R tan(beta) theta - x at each step's middle (where the plugin evaluates the bridge)."""
+    theta = 0.5 * (r.theta_true[:-1] + r.theta_true[1:])
+    return LEAD * theta - 0.5 * (r.x_true[:-1] + r.x_true[1:])
+
+
+def test_flow_force_is_a_stiffness_on_the_servo_error_and_loads_the_stepper():
+    """In motion the force balance holds p_c at p_s/2, where the jets' net force is a
+    stiffness on e, k_f 2 C_d cos(phi_j) cos(beta) c(h0) p_s (docs/physics.md 6.2), its torque
+    -R sin(beta) (F_A - F_B) opposes the servo error, and the stepper supplies it: the
+    field-rotor lag grows by exactly that torque (smooth mode, slow sine: inertia negligible)."""
+    command = Sine(0.25 * STROKE, 20.0)
+    base, ff = simulate_batch([Run(command, 0.1, mode="smooth"),
+                               Run(command, 0.1, mode="smooth", effects=(Effect("flow_force", {}),))])
+    jet = ff.extras["jet_force"][:-1]
+    e = mid_step_error(ff)
+    sel = ff.t[:-1] > 0.02
+    stiffness = 2 * P.C_d * math.cos(1.2043) * math.cos(P.beta) * segment_chord(P.h0, P.r_d) * P.p_s
+    assert np.polyfit(e[sel], jet[sel], 1)[0] == pytest.approx(stiffness, rel=1e-3)    # 6.4e3 N/m
+    torque = -P.R * math.sin(P.beta) * jet[sel]
+    assert np.corrcoef(torque, -e[sel])[0, 1] > 0.999                                    # opposes e
+    stepper = [P.T_m * np.sin(P.Z * (r.field_angle - r.rotor_angle))[:-1][sel] for r in (base, ff)]
+    extra = stepper[1] - stepper[0]
+    assert np.sqrt(np.mean((extra + torque) ** 2)) < 0.05 * np.sqrt(np.mean(torque**2))
+    assert np.std(ff.field_angle - ff.rotor_angle) > 1.03 * np.std(base.field_angle - base.rotor_angle)
+
+
+def _laminar_flow(p, h, dp, Re_c):
+    """docs/physics.md 6.2, written here: C_d A sqrt(2/rho) dp / (dp^2 + p_cr^2)^(1/4)."""
+    area = segment_area(h, p.r_d)
+    wetted = 2 * p.r_d * math.acos(1 - h / p.r_d) + segment_chord(h, p.r_d)
+    p_cr = 0.5 * p.rho * (Re_c * (p.mu / p.rho) / (p.C_d * 4 * area / wetted)) ** 2
+    return p.C_d * area * math.sqrt(2 / p.rho) * dp / (dp * dp + p_cr * p_cr) ** 0.25
+
+
+@pytest.mark.parametrize("h0, Re_c", [(0.03e-3, 150.0), (0.03e-3, 12.0), (0.11e-3, 150.0)])
+def test_laminar_transition_time_constant(h0, Re_c):
+    """Linearised at the null the pilot stage is first order with tau_v = A_L / K_x, K_x the
+    flow gain of the laminar-transition law (by differences of the formula written here).
+    For the small spool (h0 = 0.03 mm, Re_c = 150: p_cr = 17 MPa at the null) the laminar
+    crescents are 7 % faster than turbulent ones; at Re_c = 12 (p_cr = 0.1 MPa) nothing changes."""
+    q = P.replace(h0=h0)
+    dh = 1e-9
+    K_x = 2 * math.cos(q.beta) * (_laminar_flow(q, h0 + dh, 0.5 * q.p_s, Re_c)
+                                  - _laminar_flow(q, h0 - dh, 0.5 * q.p_s, Re_c)) / (2 * dh)
+    tau = q.end_area / K_x
+    amp = 2e-5
+    r, base = simulate_batch([Run(Step(amp), 10 * tau, params=q, experiment="valve",
+                                  effects=(Effect("laminar_transition", {"Re_c": Re_c}),)),
+                              Run(Step(amp), 10 * tau, params=q, experiment="valve")])
+    fitted = _first_order_step_fit(r.t, r.x / LEAD, amp)[1]
+    assert fitted == pytest.approx(tau, rel=0.005)
+    turbulent = _first_order_step_fit(base.t, base.x / LEAD, amp)[1]
+    if h0 < 0.05e-3 and Re_c > 100:
+        assert fitted < 0.95 * turbulent
+    else:
+        assert fitted == pytest.approx(turbulent, rel=0.01)
+
+
+def test_clearance_geometry_leak_and_shear():
+    """The annulus leak pi 2R delta^3/(12 mu l_land) offsets the spool at rest exactly as the
+    same G_l of clearance_leakage does; b_x and B_s take the Couette values (Merritt 4-5)."""
+    from valve2d.sim.model import physics_setup
+
+    l_land = 1e-3
+    G = math.pi * 2 * P.R * P.delta**3 / (12 * P.mu * l_land)
+    setup = physics_setup(P, (Effect("clearance_geometry", {"l_land": l_land}),))
+    assert setup.numerics["G_l"] == pytest.approx(G, rel=1e-12)
+    assert setup.params.b_x == pytest.approx(P.mu * math.pi * 2 * P.R * l_land / P.delta, rel=1e-12)
+    assert setup.params.B_s == pytest.approx(setup.params.b_x * P.R**2, rel=1e-12)
+    # clearance_leakage's G_l adds to the film's
+    both = physics_setup(P, (Effect("clearance_geometry", {"l_land": l_land}),
+                             Effect("clearance_leakage", {"G_l": 1e-14})))
+    assert both.numerics["G_l"] == pytest.approx(G + 1e-14, rel=1e-12)
+    zero = lambda t: np.zeros_like(np.asarray(t, dtype=float))  # noqa: E731
+    geom, leak = simulate_batch([
+        Run(zero, 0.005, experiment="valve", effects=(Effect("clearance_geometry", {"l_land": l_land}),)),
+        Run(zero, 0.005, experiment="valve", params=P.replace(b_x=setup.params.b_x, B_s=setup.params.B_s),
+            effects=(Effect("clearance_leakage", {"G_l": G}),))])
+    assert geom.x[0] < 0 and geom.x[0] == pytest.approx(leak.x[0], rel=1e-9)
+
+
+def test_voltage_drive_tends_to_coil_lag_without_back_emf():
+    R_ph, L_ph, K_e = 2.0, 1e-3, 9.0          # tau_e = L/(R (1 + K_e)) = 50 us
+    command = Sine(0.25 * STROKE, 150.0)
+    vd, lag = simulate_batch([
+        Run(command, 0.02, effects=(Effect("voltage_drive", {"R_ph": R_ph, "L_ph": L_ph, "K_e": K_e, "K_b": 1e-4}),)),
+        Run(command, 0.02, effects=(Effect("coil_lag", {"tau_e": L_ph / (R_ph * (1 + K_e))}),))])
+    # the EMF left at K_b = 1e-4: B_emf = 5e-10 N m s/rad, 2e-7 of B_r
+    assert nrmse(vd.theta, lag.theta) < 1e-6
+    assert nrmse(vd.x, lag.x) < 1e-6
+
+
+def _stepper_with_back_emf(p, R_ph, L_ph, K_b, K_e):
+    """Linearised rotor + coupling + spool with the phase-B current perturbation of voltage_drive
+    (docs/physics.md 2, 6.2), input theta_m, output theta."""
+    tau, gain = L_ph / (R_ph * (1 + K_e)), K_b**2 / (L_ph * p.T_m)
+    A = np.zeros((5, 5))
+    A[0, 2] = A[1, 3] = 1.0
+    A[2] = [-(p.T_m * p.Z + p.k_t) / p.J_r, p.k_t / p.J_r, -(p.B_r + p.c_t) / p.J_r, p.c_t / p.J_r, p.T_m / p.J_r]
+    A[3] = [p.k_t / p.J_s, -p.k_t / p.J_s, p.c_t / p.J_s, -(p.c_t + p.B_s) / p.J_s, 0.0]
+    A[4, 2], A[4, 4] = -gain, -1.0 / tau          # i_B' = (Z theta_m - i_B)/tau - gain theta_r'
+    B = np.zeros((5, 1))
+    B[4, 0] = p.Z / tau
+    return control.ss(A, B, [[0, 1, 0, 0, 0]], 0)
+
+
+def test_back_emf_damping_matches_the_linear_model_and_B_emf():
+    """A small step in smooth mode: the simulated response is the 5-state linear model's; the
+    damping ratio grows by B_emf/(2 sqrt(J_g T_m Z)), B_emf = K_b^2/(R_ph (1 + K_e)); the
+    resonance peak drops."""
+    R_ph, L_ph, K_b, K_e = 1.5, 1e-5, 0.05, 0.0
+    B_emf = K_b**2 / (R_ph * (1 + K_e))                       # 1.7e-3 N m s/rad (B_r: 2.6e-3)
+    amp = 1e-4
+    effect = (Effect("voltage_drive", {"R_ph": R_ph, "L_ph": L_ph, "K_b": K_b, "K_e": K_e}),)
+    base, emf = simulate_batch([Run(Step(amp), 0.008, mode="smooth"), Run(Step(amp), 0.008, mode="smooth",
+                                                                           effects=effect)])
+    model = _stepper_with_back_emf(P, R_ph, L_ph, K_b, K_e)
+    _, linear = control.step_response(model * amp, emf.t)
+    assert nrmse(emf.theta, linear) < 0.005
+    xis = []
+    for r in (base, emf):
+        (_, _, xi, _), _ = curve_fit(lambda t, g, w, xi, t0: _second_order_step(t, g, w, xi, t0, amp),
+                                     r.t, r.theta, p0=[1.0, 2449.0, 0.4, 0.0])
+        xis.append(xi)
+    assert xis[1] - xis[0] == pytest.approx(B_emf / (2 * math.sqrt(P.J_g * P.T_m * P.Z)), rel=0.05)
+    # the resonance peak of the small-signal response drops
+    w = np.linspace(1000, 4000, 3001)
+    nominal = _stepper_with_back_emf(P, R_ph, L_ph, 1e-8, K_e)
+    peak = [np.max(np.abs(control.frequency_response(s, w).complex.ravel())) for s in (nominal, model)]
+    assert peak[1] < 0.7 * peak[0]
+    # and the simulation at the nominal peak (gain against the first harmonic of the held field)
+    w_peak = w[np.argmax(np.abs(control.frequency_response(nominal, w).complex.ravel()))]
+    f_peak = w_peak / (2 * math.pi)
+    d0, d1 = simulate_batch([Run(Sine(amp, f_peak), 0.06, mode="smooth"),
+                             Run(Sine(amp, f_peak), 0.06, mode="smooth", effects=effect)])
+    m = whole_periods(d0.t, f_peak, 0.03)
+    gains = [phasor(r.t[m], r.theta[m], f_peak)[0] / phasor(r.t[m], r.field_angle[m], f_peak)[0] for r in (d0, d1)]
+    at_peak = [abs(control.frequency_response(s, [w_peak]).complex.ravel()[0]) for s in (nominal, model)]
+    assert gains[0] == pytest.approx(at_peak[0], rel=0.01)
+    assert gains[1] / gains[0] == pytest.approx(at_peak[1] / at_peak[0], rel=0.01)
+
+
+@pytest.mark.parametrize("speed", [5.0, 15.0])
+def test_back_emf_torque_grows_with_speed(speed):
+    """At a steady rotor speed w the EMF torque is B_emf w: the field-rotor lag satisfies
+    T_m sin(Z lag) sinc = (B_r + B_s + B_emf) w (smooth-mode ramp, below the rate limit), where
+    sinc = sin(Z w T/2)/(Z w T/2) because the rotor sweeps Z (theta_m - theta_r) uniformly
+    over Z w T during each sample of the held field. A fast coil (tau_e = 0.7 us): on the
+    staircase the current lag delays each jump's torque by tau_e, an extra damping
+    tau_e T_m Z (measured 3.6 % of B_emf at tau_e = 6.7 us)."""
+    R_ph, L_ph, K_b = 1.5, 1e-6, 0.05
+    B_emf = K_b**2 / R_ph
+    duration = 0.9 * STROKE / speed
+    ramp = lambda t: speed * np.clip(np.asarray(t, dtype=float), 0.0, None)  # noqa: E731
+    r = simulate(Run(ramp, duration, mode="smooth",
+                     effects=(Effect("voltage_drive", {"R_ph": R_ph, "L_ph": L_ph, "K_b": K_b, "K_e": 0.0}),)))
+    # the field the stepper feels over each step (its mean over the step's window: at a sample
+    # instant half the jump), over the last whole samples
+    field = RateLimitedMicrostepper.from_parameters(P, "smooth").schedule(ramp, duration + r.dt).window_means(
+        r.t, r.dt, P.Z)[2]
+    n = int(0.5 * duration / P.T)
+    late = (r.t > duration - n * P.T) & (r.t <= duration)
+    lag = np.mean((field - r.rotor_angle)[late])
+    sweep = 0.5 * P.Z * speed * P.T
+    expected = math.asin((P.B_r + P.B_s + B_emf) * speed / (P.T_m * math.sin(sweep) / sweep)) / P.Z
+    assert lag == pytest.approx(expected, rel=0.002)
+
+
+def test_breakaway_friction_makes_a_dead_band_at_slow_sines():
+    """A slow sine whose field motion stays within the breakaway band
+    asin(T_s/T_m)/Z + T_s/k_t barely moves the spool; well above it the spool follows.
+    The band is set by T_s, wider than Coulomb friction's at T_f. Smooth mode: PWM's 2 kHz
+    field dither (a whole step at a time) breaks the stiction (measured: no dead band)."""
+    T_s, T_f, f = 7.5e-3, 5e-3, 20.0
+    band = math.asin(T_s / P.T_m) / P.Z + T_s / P.k_t           # 0.91 mrad = 0.7 % of the stroke
+    breakaway = (Effect("breakaway_friction", {"T_s": T_s, "T_f": T_f}),)
+    coulomb = (Effect("rotary_friction", {"T_f": T_f}),)
+    ratios = {}
+    for k in (0.6, 0.8, 3.0):
+        runs = [Run(Sine(k * band, f), 0.15, mode="smooth", effects=e) for e in ((), breakaway, coulomb)]
+        rs = simulate_batch(runs)
+        m = whole_periods(rs[0].t, f, 0.05)
+        a = [phasor(r.t[m], r.theta[m], f)[0] for r in rs]
+        ratios[k] = (a[1] / a[0], a[2] / a[0])
+    assert ratios[0.6][0] < 0.15                       # inside the band: stuck (creep only)
+    assert ratios[0.8][0] < 0.5 * ratios[0.8][1]       # between T_f's band and T_s's
+    assert ratios[3.0][0] > 0.8                        # well outside: it follows
+
+
+def test_coupling_backlash_is_a_dead_band_of_width_b_l_between_rotor_and_spool():
+    """With a Coulomb friction holding the spool, the coupling carries T_f while the spool
+    turns: the twist sits at +-(b_l/2 + T_f/k_t); at each reversal the rotor crosses the play
+    while the spool waits (lost motion b_l + 2 T_f/k_t between their swings)."""
+    b_l, T_f = 0.01, 2e-3
+    effects = (Effect("coupling_backlash", {"b_l": b_l}), Effect("rotary_friction", {"T_f": T_f}))
+    r = simulate(Run(Sine(0.25 * STROKE, 10.0), 0.2, mode="smooth", effects=effects))
+    twist = r.rotor_angle - r.theta_true
+    speed = np.gradient(r.theta_true, r.t)
+    late = r.t > 0.05
+    moving = late & (np.abs(speed) > 0.5)
+    assert np.mean(twist[moving] * np.sign(speed[moving])) == pytest.approx(0.5 * b_l + T_f / P.k_t, rel=0.01)
+    lost = np.ptp(r.rotor_angle[late]) - np.ptp(r.theta_true[late])
+    assert lost == pytest.approx(b_l + 2 * T_f / P.k_t, rel=0.02)
+
+
+@pytest.mark.parametrize("corner", [200.0, 1000.0])
+def test_sensor_lowpass_bode_point(corner):
+    """At its corner the first-order sensor gives gain 1/sqrt(2) and -45 deg (docs/physics.md
+    6.2), on the valve experiment where the true theta is the imposed sine. The filter is exact
+    for the signal linear between samples, whose first harmonic is sinc^2(pi f h) of the sine's."""
+    command = Sine(0.1 * STROKE, corner)
+    r = simulate(Run(command, 0.05, experiment="valve",
+                     effects=(Effect("sensor_lowpass", {"f_theta": corner, "f_x": corner}),)))
+    m = whole_periods(r.t, corner, 0.02)
+    a_true, ph_true = phasor(r.t[m], r.theta_true[m], corner)
+    a, ph = phasor(r.t[m], r.theta[m], corner)
+    interpolation = np.sinc(corner * r.dt) ** 2          # np.sinc(z) = sin(pi z)/(pi z)
+    assert a / a_true == pytest.approx(interpolation / math.sqrt(2), rel=1e-5)
+    assert math.degrees(ph - ph_true) == pytest.approx(-45.0, abs=0.01)
+    ax, phx = phasor(r.t[m], r.x[m], corner)
+    ax_true, phx_true = phasor(r.t[m], r.x_true[m], corner)
+    assert ax / ax_true == pytest.approx(interpolation / math.sqrt(2), rel=1e-4)
+    assert math.degrees(phx - phx_true) == pytest.approx(-45.0, abs=0.01)
+
+
+def test_sensor_lowpass_starts_at_the_rest_value_and_composes_with_delay_and_gain():
+    from scipy.integrate import solve_ivp
+
+    f, tau, k = 500.0, 2e-4, 1.1
+    command = Step(0.25 * STROKE)
+    base, r = simulate_batch([Run(command, 0.01), Run(command, 0.01, effects=(
+        Effect("sensor_lowpass", {"f_theta": f}), Effect("sensor_delay", {"tau_theta": tau}),
+        Effect("sensor_gain", {"k_theta": k})))])
+    # y_f' = 2 pi f (y - y_f), y linear between samples, integrated tightly here
+    y = lambda t: np.interp(t, base.t, base.theta_true)  # noqa: E731
+    sol = solve_ivp(lambda t, z: [2 * math.pi * f * (y(t) - z[0])], (0, 0.01), [0.0], max_step=base.dt / 4,
+                    rtol=1e-11, atol=1e-16, dense_output=True)
+    expected = k * np.where(base.t >= tau, sol.sol(np.clip(base.t - tau, 0, None))[0], 0.0)
+    np.testing.assert_allclose(r.theta, expected, rtol=0, atol=1e-8 * STROKE)
+    np.testing.assert_array_equal(r.x, base.x)            # the x sensor is unfiltered (f_x = 0)
+
+
+def _abrupt_reversal(t):
+    """Imposed spool angle: full stroke, then at 0.3 ms the opposite full stroke."""
+    t = np.asarray(t, dtype=float)
+    return np.where(t < 0.3e-3, STROKE, -STROKE)
+
+
+def test_cavitation_clamps_the_chamber_and_keeps_the_volumes():
+    """The spool, flying outwards at 0.8 m/s when the imposed angle reverses, would suck the
+    chamber to -2.6 MPa through hole B; with cavitation p_c holds at p_v and a vapour cavity
+    takes the volume, then refills and closes. Each step conserves the chamber's volume:
+    A_L (x_{i+1} - x_i) = h (Q_A - Q_B)(e_mid, p_c) + V_cav,i+1 - V_cav,i."""
+    p_v, dt = -1e5, 1e-6
+    cav = (Effect("cavitation", {"p_v": p_v}),)
+    free, r = simulate_batch([Run(_abrupt_reversal, 0.002, experiment="valve", dt=dt),
+                              Run(_abrupt_reversal, 0.002, experiment="valve", dt=dt, effects=cav)])
+    assert free.chamber_pressure.min() < 10 * p_v                 # it would pull far below p_v
+    assert r.chamber_pressure.min() == pytest.approx(p_v, rel=1e-12)   # held at p_v, never below
+    volume = r.extras["cavity_volume"]
+    opened = volume > 0
+    assert opened.any() and volume.max() > 1e-10 and volume[-1] == 0.0   # opened, refilled, closed
+    assert np.all(r.chamber_pressure[:-1][opened[1:]] == p_v)     # the step that leaves a cavity is at p_v
+    x = r.x_true
+    e = LEAD * _abrupt_reversal(r.t[:-1] + 0.5 * dt) - 0.5 * (x[:-1] + x[1:])
+    net = np.array([laws.chamber_net_inflow(P, ei, pi) for ei, pi in zip(e, r.chamber_pressure[:-1])])
+    balance = P.end_area * np.diff(x) - dt * net - np.diff(volume)
+    assert np.max(np.abs(np.cumsum(balance))) < 1e-9 * P.end_area * np.ptp(x)
+
+
+@pytest.mark.parametrize("command", [Sine(STROKE, 150.0), Step(STROKE), Sine(0.25 * STROKE, 300.0)],
+                         ids=["sine-100pct-150Hz", "step-100pct", "sine-25pct-300Hz"])
+def test_digital_runs_never_cavitate(command):
+    """The force balance holds A_L p_c near A_R p_s: p_c stays within 1.5 % of p_s/2 in any
+    digital run (docs/physics.md 3), far above any vapour pressure; cavitation changes nothing."""
+    base, cav = simulate_batch([Run(command, 0.03), Run(command, 0.03, effects=(Effect("cavitation", {}),))])
+    assert np.max(np.abs(base.chamber_pressure / (0.5 * P.p_s) - 1)) < 0.015
+    np.testing.assert_array_equal(cav.theta, base.theta)
+    np.testing.assert_array_equal(cav.x, base.x)
+    assert not cav.extras["cavity_volume"].any()

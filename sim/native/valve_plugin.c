@@ -331,11 +331,14 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
       (v1 - v0) * (mass + h * b_x) / h - f_spring + b_x * v0;
   st[ST_BRIDGE_FORCE] = area_l * p_c - area_r * bp.p_s;
 
-  /* --- spool rotation: frictions, load torque, flow-force torque (section 6) --- */
+  /* --- spool rotation: frictions, load torque, flow-force torque (section 6);
+   * on the valve experiment the spool's rotation is imposed (the rig takes these
+   * torques) and the hinge only carries the idle stepper --- */
   double w_spool = d->qvel[v->dof_spool];
-  double s_rot = 0.0, t_fric = 0.0, T_f = param(m, v, P_T_f);
+  double s_rot = 0.0, t_fric = 0.0, T_f = valve_experiment ? 0.0 : param(m, v, P_T_f);
+  double T_L = valve_experiment ? 0.0 : param(m, v, P_T_L);
   if (T_f != 0.0) t_fric = v2d_coulomb(T_f, w_spool, 0.01, &s_rot);
-  double T_s = param(m, v, P_T_s);
+  double T_s = valve_experiment ? 0.0 : param(m, v, P_T_s);
   if (T_s != 0.0) {
     /* breakaway_friction: its slope goes implicit where it is >= 0 (the
      * falling Stribeck branch stays explicit: a negative implicit damping
@@ -354,7 +357,7 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
   double s_rot_used = d->ctrl[v->act_spool_damping];
   d->ctrl[v->act_spool_damping] = s_rot;
   d->actuator_force[v->act_spool] =
-      t_fric - param(m, v, P_T_L) + t_jet + s_rot_used * w_spool -
+      t_fric - T_L + t_jet + s_rot_used * w_spool -
       m->dof_damping[v->dof_spool] * w_spool + coupling_half;
 
   if (!isfinite(d->actuator_force[v->act_bridge]) ||
