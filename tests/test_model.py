@@ -15,6 +15,7 @@ from valve2d import PAPER, Effect, Run, simulate
 from valve2d.controllers.microstepping import RateLimitedMicrostepper
 from valve2d.sim.commands import Sampled
 from valve2d.sim.model import build_model, initial_state
+from valve2d.sim.rest import rest_state
 
 P = PAPER
 DURATION_S = 1.0
@@ -24,6 +25,15 @@ MODEL_EFFECTS = (
     Effect("rotary_friction", {"T_f": 0.005}), Effect("load_torque", {"T_L": 0.01}),
     Effect("detent_torque", {"T_d": 0.005}), Effect("coil_lag", {"tau_e": 1e-4}),
     Effect("clearance_leakage", {"G_l": 1e-14}), Effect("spool_friction", {"F_c": 5.0}),
+)
+# the fidelity options of docs/physics.md 6.2 that enter the model, at typical values, together
+# (voltage_drive excludes coil_lag; backlash sets a finer default step)
+FIDELITY_EFFECTS = (
+    Effect("flow_force", {}), Effect("laminar_transition", {"Re_c": 150.0}),
+    Effect("clearance_geometry", {"l_land": 5e-3}),
+    Effect("voltage_drive", {"R_ph": 1.5, "L_ph": 3e-3, "K_e": 50.0}),
+    Effect("breakaway_friction", {"T_s": 7.5e-3, "T_f": 5e-3}), Effect("coupling_backlash", {"b_l": 5e-3}),
+    Effect("cavitation", {}), Effect("load_torque", {"T_L": 0.01}),
 )
 
 
@@ -57,13 +67,14 @@ def userdata_schedule(m, experiment, command, n_steps):
     return data
 
 
-@pytest.mark.parametrize("effects", [(), MODEL_EFFECTS], ids=["nominal", "with-effects"])
+@pytest.mark.parametrize("effects", [(), MODEL_EFFECTS, FIDELITY_EFFECTS],
+                         ids=["nominal", "with-effects", "with-fidelity-options"])
 @pytest.mark.parametrize("experiment", ["digital", "valve"])
 @pytest.mark.parametrize("scene", [True, False], ids=["scene.xml", "valve.xml"])
 def test_model_steps_without_warnings(scene, experiment, effects):
-    m, _ = build_model(P, effects, experiment, scene=scene)
+    m, setup = build_model(P, effects, experiment, scene=scene)
     d = mujoco.MjData(m)
-    state = initial_state(m)
+    state = initial_state(m, rest_state(setup, experiment))
     mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     n_steps = int(round(DURATION_S / m.opt.timestep))
     inputs = userdata_schedule(m, experiment, random_walk_command(seed=7 + scene), n_steps)
@@ -98,3 +109,33 @@ def test_simulate_random_walk_one_second(experiment):
         assert np.std(r.u) > 0.1 * P.full_stroke     # the walk does cover the stroke
     # x follows the servo screw: x ~ R tan(beta) theta
     assert np.corrcoef(r.x, P.screw_lead * r.theta)[0, 1] > 0.99
+
+
+def test_plugin_state_layout_and_new_numerics():
+    """The Python mirror of the plugin's state enum, and every numeric the plugin reads exists
+    in the MJCF (the plugin refuses a model without them)."""
+    from valve2d.sim.model import physics_setup, plugin_state_layout
+
+    layout = plugin_state_layout()
+    assert {"cavity_volume", "emf_a", "emf_b", "jet_force"} <= set(layout)
+    m, _ = build_model(P)
+    for name in physics_setup(P).numerics:
+        assert m.numeric(f"valve2d/{name}").data.shape == (1,)
+
+
+def test_backlash_is_the_coupling_tendons_dead_band():
+    """coupling_backlash replaces the coupling's spring by k_t dz(theta_r - theta, b_l/2)
+    (docs/physics.md 6.2): MuJoCo's tendon spring with a dead band, equal to the C law."""
+    from valve2d.sim import laws
+
+    b_l = 0.01
+    m, _ = build_model(P, (Effect("coupling_backlash", {"b_l": b_l}),))
+    d = mujoco.MjData(m)
+    rotor, spool = m.joint("rotor"), m.joint("spool_rotation")
+    for phi in (-0.02, -0.005, 0.0, 0.003, 0.0051, 0.03):
+        d.qpos[:] = 0.0
+        d.qpos[rotor.qposadr[0]] = phi
+        mujoco.mj_forward(m, d)
+        spring = P.k_t * laws.dead_zone(phi, 0.5 * b_l)
+        assert d.qfrc_passive[rotor.dofadr[0]] == pytest.approx(-spring, abs=1e-15)
+        assert d.qfrc_passive[spool.dofadr[0]] == pytest.approx(spring, abs=1e-15)
