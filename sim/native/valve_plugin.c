@@ -2,9 +2,15 @@
  * hydraulic-bridge force of the 2D digital servo valve, at C speed.
  *
  * One plugin instance drives three actuators of models/valve2d/valve.xml:
- *   stepper        (rotor hinge)      T_e + detent torque        docs/physics.md 2, 6
- *   bridge         (spool slide)      A_L p_c - A_R p_s - F_c    docs/physics.md 3, 6
- *   spool_torque   (spool hinge)      -T_f tanh(theta'/0.01) - T_L   docs/physics.md 6
+ *   stepper        (rotor hinge)      T_e (ideal, coil_lag or voltage_drive
+ *                                     currents) + detent torque         docs/physics.md 2, 6
+ *   bridge         (spool slide)      A_L p_c - A_R p_s - F_c + F_flow,x docs/physics.md 3, 6
+ *   spool_torque   (spool hinge)      rotary and breakaway frictions, -T_L,
+ *                                     T_flow,theta (not on the valve rig) docs/physics.md 6
+ * The chamber pressure follows continuity (turbulent or laminar_transition
+ * orifices, leaks), the compressible oil column, and cavitation's clamp at p_v
+ * with the cavity volume as a state (docs/physics.md 6.2). coupling_backlash
+ * is not here: it is the coupling tendon's own spring dead band.
  *
  * Inputs (mjData.userdata, written by valve2d.controllers for every step):
  *   [0] phase_current_a, [1] phase_current_b : the drive's normalised phase
@@ -36,6 +42,16 @@
  *   ones), so the plugin adds that same entry value times qvel back: the total
  *   torque is exactly the physical one, the implicit matrix uses the slope at
  *   the current state.
+ *
+ * - breakaway_friction's slope joins that implicit channel where it is >= 0;
+ *   the falling Stribeck branch stays explicit (a negative implicit damping
+ *   could make the step's matrix indefinite).
+ * - flow_force's axial part and laminar_transition are inside the slide's
+ *   implicit step (exact slopes); the jets' torque on the spool uses that
+ *   step's solution. Cavitation is the step's complementarity: with the demand
+ *   A_L v1 + V_cav/h, p_c = max(continuity root, p_v), the cavity taking the rest.
+ * - Phase currents (coil_lag, voltage_drive) are integrated exactly over the
+ *   step with voltage_drive's back-EMF frozen at the step's start.
  *
  * The rotor and spool viscous dampings B_r, B_s and the coupling's c_t are not
  * stiff; they are integrated by the trapezoidal rule (second order): the
