@@ -121,6 +121,7 @@ def physics_setup(params: ValveParameters, effects: tuple[Effect, ...] = (),
         "breakaway_w_s": breakaway.get("w_s", 0.1),
         "cavitation": 1.0 if "cavitation" in eff else 0.0,
         "p_v": p_v,
+        "backlash_half": 0.5 * eff.get("coupling_backlash", {}).get("b_l", 0.0),
     }
     sensor = {"tau_x": 0.0, "tau_theta": 0.0, "k_x": 1.0, "k_theta": 1.0, "f_x": 0.0, "f_theta": 0.0}
     sensor.update(eff.get("sensor_delay", {}))

@@ -238,3 +238,20 @@ def test_cavitating_pressure_complementarity():
             assert pc == p_v
             expected = cavity + h * (P.end_area * v - laws.chamber_net_inflow(P, e, p_v))
             assert nxt == pytest.approx(expected, rel=1e-9) and nxt > 0.0
+
+
+def test_dead_zone_kink_correction_is_the_exact_mean_over_the_step_window():
+    """<dz(phi0 + s dphi)> over s in [-1/2, 1/2] minus dz(phi0) (quadrature here); zero on a
+    step that crosses no edge of the play."""
+    from scipy.integrate import quad
+
+    a = 0.01
+    for phi0, dphi in ((0.0099, 4e-4), (0.0101, -4e-4), (-0.0102, 6e-4), (0.0, 0.03), (0.005, 1e-3),
+                       (0.02, -1e-3), (0.0099, -4e-4)):
+        mean = quad(lambda s: laws.dead_zone(phi0 + s * dphi, a), -0.5, 0.5, points=[
+            (k * a - phi0) / dphi for k in (-1, 1) if abs((k * a - phi0) / dphi) < 0.5], epsabs=1e-14, epsrel=1e-12)[0]
+        expected = mean - laws.dead_zone(phi0, a)
+        got = library().v2d_dead_zone_kink_correction(phi0, dphi, a)
+        assert got == pytest.approx(expected, rel=1e-9, abs=1e-16)
+    assert library().v2d_dead_zone_kink_correction(0.005, 1e-3, a) == 0.0      # inside, no edge
+    assert library().v2d_dead_zone_kink_correction(0.02, -1e-3, a) == 0.0      # engaged, no edge

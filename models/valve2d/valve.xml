@@ -47,6 +47,7 @@
     <numeric name="valve2d/breakaway_w_s" data="0.1"/>
     <numeric name="valve2d/cavitation" data="0"/>
     <numeric name="valve2d/p_v" data="-1e5"/>
+    <numeric name="valve2d/backlash_half" data="0"/>
   </custom>
 
   <asset>

@@ -159,6 +159,17 @@ double v2d_breakaway_friction(double T_s, double T_f, double w_s, double w,
  * The coupling's spring torque is k_t dz(theta_r - theta, b_l/2). */
 double v2d_dead_zone(double phi, double a);
 
+/* The dead zone's kink averaged over a step, coupling_backlash (the treatment of a
+ * PWM edge inside a step, applied to the edges of the play). MuJoCo's semi-implicit
+ * Euler applies the force evaluated at phi0 over the window [t - h/2, t + h/2] of the
+ * staggered velocities; with the twist moving linearly by dphi over that window the
+ * kink's exact contribution is
+ *   <dz(phi0 + s dphi)>_{s in [-1/2, 1/2]} - dz(phi0),
+ * zero unless an edge +-a lies in the window. Added to the spring at phi0, it makes
+ * the impulse of a step that crosses an edge exact for that motion and leaves every
+ * other step to the integrator. */
+double v2d_dead_zone_kink_correction(double phi0, double dphi, double a);
+
 /* Laminar annulus leak and Couette shear of the land's oil film,
  * clearance_geometry (docs/physics.md 6.2; Merritt 4-5):
  *   G = pi (2R) delta^3 / (12 mu l_land),  b_x = mu pi (2R) l_land / delta,

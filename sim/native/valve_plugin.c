@@ -92,6 +92,7 @@ enum {
   P_T_f, P_T_L, P_valve_experiment,
   /* fidelity options, docs/physics.md 6.2 (0 = off) */
   P_Re_c, P_mu, P_jet_coef, P_emf_gain, P_T_s, P_T_bf, P_w_s, P_cavitation, P_p_v,
+  P_backlash_half,
   NPARAM
 };
 
@@ -103,7 +104,7 @@ static const char* kParamNames[NPARAM] = {
   "valve2d/T_L", "valve2d/valve_experiment",
   "valve2d/Re_c", "valve2d/mu", "valve2d/jet_coef", "valve2d/emf_gain",
   "valve2d/breakaway_T_s", "valve2d/breakaway_T_f", "valve2d/breakaway_w_s",
-  "valve2d/cavitation", "valve2d/p_v"};
+  "valve2d/cavitation", "valve2d/p_v", "valve2d/backlash_half"};
 
 typedef struct {
   int param_adr[NPARAM];
@@ -303,6 +304,14 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
   double w_rotor = d->qvel[v->dof_rotor];
   double w_twist = w_rotor - d->qvel[v->dof_spool];
   double coupling_half = m->tendon_damping[v->coupling] * w_twist;
+  double half_play = param(m, v, P_backlash_half);
+  if (half_play > 0.0) {
+    /* coupling_backlash: the tendon's dead-band spring acts at the step's start; a step
+     * that crosses an edge of the play gets the kink's exact mean over the step */
+    double twist = rotor - d->qpos[v->qpos_spool];
+    coupling_half += m->tendon_stiffness[v->coupling] *
+        v2d_dead_zone_kink_correction(twist, m->opt.timestep * w_twist, half_play);
+  }
   d->actuator_force[v->act_stepper] = t_e + t_detent -
       m->dof_damping[v->dof_rotor] * w_rotor - coupling_half;
   st[ST_STEPPER_TORQUE] = t_e;
