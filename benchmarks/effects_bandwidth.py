@@ -130,6 +130,8 @@ def main(argv=None):
         "Changes are against the nominal valve of the same h0 at the same step. Backlash runs at its "
         "default step (the coupling's torsion resolved, omega dt <= 0.2).",
         "",
+        f"Machine: {__import__('os').cpu_count()} cores; MuJoCo {__import__('mujoco').__version__}.",
+        "",
         table(rows),
         "",
         f"CPU time: {time.process_time() - t0:.0f} s.",
