@@ -769,3 +769,37 @@ def test_digital_runs_never_cavitate(command):
     np.testing.assert_array_equal(cav.theta, base.theta)
     np.testing.assert_array_equal(cav.x, base.x)
     assert not cav.extras["cavity_volume"].any()
+
+
+def _slips(r, speed):
+    """Sizes of the slips (spool displacement between stick phases) after the first 30 ms."""
+    w = np.gradient(r.theta_true, r.t)
+    moving = np.abs(w) > 0.05 * speed
+    starts = np.nonzero(moving[1:] & ~moving[:-1])[0] + 1
+    ends = np.nonzero(~moving[1:] & moving[:-1])[0] + 1
+    jumps = [r.theta_true[ends[ends > s][0]] - r.theta_true[s] for s in starts if r.t[s] > 0.03 and (ends > s).any()]
+    return np.array([j for j in jumps if j > 1e-3])
+
+
+def test_breakaway_friction_stick_slip_against_a_soft_drive():
+    """Dragged through a soft coupling at a steady speed, a spool with breakaway friction
+    sticks and slips (the falling Stribeck branch meeting the spring): the spring torque peaks
+    at T_s and each slip carries the spool about 2 (T_s - T_f)/k_t (the kinetic overshoot of a
+    mass on a spring); with T_s = T_f it slides steadily. The falling branch is integrated
+    explicitly: the slips are the same at 25 us and 5 us."""
+    speed, k_t, T_s, T_f = 0.5, 0.5, 0.01, 0.005
+    ramp = lambda t: speed * np.clip(np.asarray(t, dtype=float), 0.0, None)  # noqa: E731
+    soft = Effect("coupling_compliance", {"k_t": k_t})
+    stribeck = (soft, Effect("breakaway_friction", {"T_s": T_s, "T_f": T_f}))
+    coulomb = (soft, Effect("breakaway_friction", {"T_s": T_f, "T_f": T_f}))
+    r, fine, smooth = simulate_batch([Run(ramp, 0.24, mode="smooth", effects=stribeck),
+                                      Run(ramp, 0.24, mode="smooth", effects=stribeck, dt=5e-6),
+                                      Run(ramp, 0.24, mode="smooth", effects=coulomb)])
+    slips = _slips(r, speed)
+    assert len(slips) >= 4
+    np.testing.assert_allclose(slips, 2 * (T_s - T_f) / k_t, rtol=0.06)
+    late = r.t > 0.03
+    assert k_t * np.max((r.rotor_angle - r.theta_true)[late]) == pytest.approx(T_s, rel=0.03)
+    np.testing.assert_allclose(_slips(fine, speed)[:4], slips[:4], rtol=0.01)
+    w = np.gradient(smooth.theta_true, smooth.t)
+    assert np.std(w[smooth.t > 0.1]) < 0.01 * speed and len(_slips(smooth, speed)) == 0
