@@ -23,6 +23,8 @@ from valve2d.sim.frequency import bandwidth, default_frequencies, sweep
 from valve2d.sim.model import build_model
 from valve2d.sim.parameters import PAPER
 
+from report import write_result  # benchmarks/report.py
+
 HERE = Path(__file__).resolve().parent
 AMPLITUDES = (0.25, 1.0)
 DEG = math.pi / 180
@@ -136,10 +138,7 @@ def main(argv=None):
         "",
         f"CPU time: {time.process_time() - t0:.0f} s.",
     ])
-    out = HERE / "results" / "effects_bandwidth.md"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text(text + "\n")
-    print(text)
+    write_result("effects_bandwidth", text)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,8 @@ import sys
 import time
 from pathlib import Path
 
+from report import write_result  # benchmarks/report.py
+
 HERE = Path(__file__).resolve().parent
 
 EFFECTS = {
@@ -115,10 +117,7 @@ def main(argv=None):
         lines.append(f"| {label} | {t['dt_us']:.3g} | {t['run_s']:.4f} | {t['step_us']:.3f} | "
                      f"{t['step_us'] / nominal['step_us']:.2f} |")
     text = "\n".join(lines)
-    out = HERE / "results" / "effects_cost.md"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text(text + "\n")
-    print(text)
+    write_result("effects_cost", text)
 
 
 if __name__ == "__main__":

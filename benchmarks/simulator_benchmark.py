@@ -29,6 +29,8 @@ from valve2d.sim.model import DEFAULT_TIMESTEP_S, build_model, initial_state, mo
 from valve2d.sim.parameters import PAPER
 from valve2d.sim.simulate import Run, _controls, simulate, simulate_batch
 
+from report import write_result  # benchmarks/report.py
+
 HERE = Path(__file__).resolve().parent
 from valve2d.sim.simulate import _CONTROL_SPEC as CONTROL_SPEC  # ctrl + userdata, as simulate() does
 
@@ -180,10 +182,7 @@ def main(argv=None):
                          f"{r['scipy_s']:.2f} | {100 * r['scipy_err']:.3f} | {r['ratio']:.0f}x |")
         lines.append("")
     text = "\n".join(lines)
-    out = HERE / "results" / "simulator.md"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text(text + "\n")
-    print(text)
+    write_result("simulator", text)
 
 
 if __name__ == "__main__":
