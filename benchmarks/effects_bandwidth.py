@@ -17,13 +17,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+from report import write_result  # benchmarks/report.py
 
 from valve2d.sim.effects import Effect
 from valve2d.sim.frequency import bandwidth, default_frequencies, sweep
 from valve2d.sim.model import build_model
 from valve2d.sim.parameters import PAPER
-
-from report import write_result  # benchmarks/report.py
 
 HERE = Path(__file__).resolve().parent
 AMPLITUDES = (0.25, 1.0)

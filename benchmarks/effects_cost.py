@@ -109,7 +109,8 @@ def main(argv=None):
                   f"| ratio | {best_ours['run_s'] / best_theirs['run_s']:.3f} | "
                   f"{best_ours['step_us'] / best_theirs['step_us']:.3f} |", ""]
         nominal = {**nominal, **best_ours}
-    lines += ["## Each effect on", "", "| model | dt [us] | 1 s run [CPU s] | rollout [us / step] | per step vs nominal |",
+    lines += ["## Each effect on", "",
+              "| model | dt [us] | 1 s run [CPU s] | rollout [us / step] | per step vs nominal |",
               "|---|---|---|---|---|",
               f"| nominal | {nominal['dt_us']:.3g} | {nominal['run_s']:.4f} | {nominal['step_us']:.3f} | 1.00 |"]
     for label, effect in EFFECTS.items():

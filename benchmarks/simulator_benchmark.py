@@ -23,13 +23,12 @@ from pathlib import Path
 import mujoco
 import mujoco.rollout
 import numpy as np
+from report import write_result  # benchmarks/report.py
 
 from valve2d.sim.commands import Sine, Step
 from valve2d.sim.model import DEFAULT_TIMESTEP_S, build_model, initial_state, model_path
 from valve2d.sim.parameters import PAPER
 from valve2d.sim.simulate import Run, _controls, simulate, simulate_batch
-
-from report import write_result  # benchmarks/report.py
 
 HERE = Path(__file__).resolve().parent
 from valve2d.sim.simulate import _CONTROL_SPEC as CONTROL_SPEC  # ctrl + userdata, as simulate() does

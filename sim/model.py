@@ -157,7 +157,6 @@ def stability_limit(setup: PhysicsSetup) -> tuple[float, str]:
     from .laws import valve_time_constant
 
     p, n = setup.params, setup.numerics
-    j_r = p.J_r
     k_mag = p.T_m * p.Z + 4 * p.Z * n["T_d"]
     modes = {
         "stepper magnetic stiffness": math.sqrt(k_mag / p.J_g),

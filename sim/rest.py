@@ -27,10 +27,9 @@ only x, p_c are solved; the stepper idles with its field at 0.
 """
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass
-
-import ctypes
 
 from scipy.optimize import brentq
 

@@ -277,7 +277,7 @@ class Valve:
     f_theta: float
 
     @staticmethod
-    def build(params, effects=()) -> "Valve":
+    def build(params, effects=()) -> Valve:
         eff = effect_table(effects, params)
 
         def g(name, key, default=0.0):

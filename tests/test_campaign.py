@@ -176,7 +176,10 @@ def test_benchmark_plan_covers_the_categories_and_every_effect():
     assert len(plan) == 32
     cats = [c for c, _ in plan]
     assert cats.count("none") >= 4 and cats.count("two") >= 4
-    assert {k.name for c, ks in plan if c == "one" for k in ks} == set(VOCABULARY)
+    # the self-generated benchmark covers the eleven original effects (docs/physics.md 6.1); the
+    # rig benchmark (benchmarks/blind/generate_rig.py) covers all of section 6
+    assert {k.name for k in gen.EFFECT_KINDS} <= set(VOCABULARY)
+    assert {k.name for c, ks in plan if c == "one" for k in ks} == {k.name for k in gen.EFFECT_KINDS}
     assert all(len(ks) == 2 and ks[0].name != ks[1].name for c, ks in plan if c == "two")
     assert set(cats[:4]) == {"none", "one", "two", "recal"}
     assert gen.case_plan(32, seed=1) == plan

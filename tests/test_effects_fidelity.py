@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 import pytest
-
 from oracle import Valve, nrmse, oracle_simulate
+
 from valve2d import PAPER, Effect, Run, Sine, Step, simulate, simulate_batch
 from valve2d.sim.cli import main
 from valve2d.sim.errors import Valve2dError

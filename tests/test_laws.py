@@ -149,7 +149,8 @@ def test_flow_force_stiffness_at_the_null():
     de = 1e-8
     moving = (laws.flow_force(P, de, 0.5 * P.p_s)[1] - laws.flow_force(P, -de, 0.5 * P.p_s)[1]) / (2 * de)
     assert moving == pytest.approx(stiffness, rel=1e-6)
-    held = (laws.flow_force(P, de, held_opening(de)[2])[1] - laws.flow_force(P, -de, held_opening(-de)[2])[1]) / (2 * de)
+    held = (laws.flow_force(P, de, held_opening(de)[2])[1]
+            - laws.flow_force(P, -de, held_opening(-de)[2])[1]) / (2 * de)
     assert held == pytest.approx(-stiffness, rel=1e-4)
 
 

@@ -10,10 +10,10 @@ import math
 
 import numpy as np
 import pytest
+from oracle import segment_area, segment_chord
 from scipy.optimize import root
 
-from oracle import segment_area, segment_chord
-from valve2d import PAPER, Effect, Run, Sine, Step, simulate, simulate_batch
+from valve2d import PAPER, Effect, Run, Step, simulate, simulate_batch
 from valve2d.controllers.microstepping import RateLimitedMicrostepper
 from valve2d.sim.effects import VOCABULARY
 from valve2d.sim.errors import Valve2dError
@@ -120,7 +120,8 @@ def section7(p, theta_m0, T_L=0.0, T_d=0.0, G_l=0.0, Re_c=0.0, flow=None, b_l=0.
         return [(p.T_m * math.sin(p.Z * (theta_m0 - th_r)) - T_d * math.sin(4 * p.Z * th_r)
                  - spring(th_r - th)) / p.T_m,
                 (spring(th_r - th) - T_L - p.R * math.sin(p.beta) * jf) / p.T_m,
-                (p.end_area * p_c - 0.5 * p.end_area * p.p_s - p.k_a * x + math.cos(p.beta) * jf) / (p.end_area * p.p_s),
+                (p.end_area * p_c - 0.5 * p.end_area * p.p_s - p.k_a * x + math.cos(p.beta) * jf)
+                / (p.end_area * p.p_s),
                 (q_a - q_b - G_l * p_c) / (p.C_d * segment_area(p.h0, p.r_d) * math.sqrt(p.p_s / p.rho))]
 
     guess_theta = theta_m0 - math.asin(T_L / p.T_m) / p.Z
