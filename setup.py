@@ -33,7 +33,8 @@ setup(
     ext_modules=[
         Extension(
             "valve2d.sim._valve_native",
-            sources=["sim/native/valve_laws.c", "sim/native/valve_plugin.c"],
+            sources=["sim/native/valve_laws.c", "sim/native/valve_plugin.c",
+                     "sim/native/valve_discrepancy.c"],
             include_dirs=["sim/native"],
             extra_compile_args=["-O2", "-std=c11", "-D_DEFAULT_SOURCE"],
         )
