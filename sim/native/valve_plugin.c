@@ -51,6 +51,7 @@
 #include <mujoco/mujoco.h>
 
 #include "valve_laws.h"
+#include "valve_discrepancy.h"
 
 enum {
   ST_CURRENT_A = 0,     /* phase currents (coil_lag state) */
@@ -85,6 +86,7 @@ typedef struct {
   int qpos_rotor, qpos_spool, qpos_slide;
   int coupling;                          /* tendon id of the elastic coupling */
   int jnt_slide;
+  int discrepancy_adr, discrepancy_size;  /* discovered terms (docs/physics.md 12), -1: none */
 } valve_instance;
 
 static double param(const mjModel* m, const valve_instance* v, int k) {
@@ -136,6 +138,9 @@ static int valve_init(const mjModel* m, mjData* d, int instance) {
   v->qpos_rotor = m->jnt_qposadr[j_rotor];
   v->qpos_spool = m->jnt_qposadr[j_spool];
   v->qpos_slide = m->jnt_qposadr[j_slide];
+  int id_disc = mj_name2id(m, mjOBJ_NUMERIC, "valve2d/discrepancy");
+  v->discrepancy_adr = id_disc < 0 ? -1 : m->numeric_adr[id_disc];
+  v->discrepancy_size = id_disc < 0 ? 0 : m->numeric_size[id_disc];
   d->plugin_data[instance] = (uintptr_t)v;
   return 0;
 }
@@ -206,6 +211,7 @@ static double spool_angle_mid(const mjModel* m, const valve_instance* v,
 typedef struct {
   const v2d_bridge_params* bp;
   double lead, theta_mid, x0, v0, mass, h, f_spring, b_x, F_c;
+  double q_in, f_slope;      /* discovered chamber inflow [m^3/s], slide force slope (<= 0) */
   double p_c, k_c, s_fric;   /* p_c: guess in; outputs at the last evaluation */
   int compressible;          /* oil_compressibility: p_c is a state, held fixed */
 } slide_step;
@@ -215,17 +221,44 @@ static double slide_residual(const void* vctx, double v1, double* dgdv) {
   double area_l = M_PI * c->bp->R * c->bp->R;
   double e = c->lead * c->theta_mid - (c->x0 + 0.5 * c->h * v1);
   double k_c = INFINITY, k_x = 0.0, p = c->p_c;
-  if (!c->compressible) p = v2d_bridge_operating_point(c->bp, e, v1, c->p_c, &k_c, &k_x);
+  if (!c->compressible)
+    p = v2d_bridge_operating_point(c->bp, e, v1 - c->q_in / area_l, c->p_c, &k_c, &k_x);
   double s_fric = 0.0, f_fric = 0.0;
   if (c->F_c != 0.0) f_fric = v2d_coulomb(c->F_c, v1, 1e-4, &s_fric);
   c->p_c = p;
   c->k_c = k_c;
   c->s_fric = s_fric;
   double force = area_l * p - 0.5 * area_l * c->bp->p_s + c->f_spring -
-                 c->b_x * v1 + f_fric;
+                 c->b_x * v1 + f_fric + c->f_slope * (v1 - c->v0);
   /* exact slope d/dv1 of (force - inertia): dp/dv1 = -(A_L + K_x h/2)/K_c */
-  *dgdv = -(c->mass / c->h + c->b_x + area_l * (area_l + 0.5 * c->h * k_x) / k_c + s_fric);
+  *dgdv = -(c->mass / c->h + c->b_x + area_l * (area_l + 0.5 * c->h * k_x) / k_c + s_fric) + c->f_slope;
   return force - c->mass * (v1 - c->v0) / c->h;
+}
+
+/* Discovered terms (docs/physics.md 12, valve_discrepancy.c) at the step's
+ * start. Where a term dissipates, its slope is made implicit (linearly):
+ * on the spool rotation through the implicit damping channel, on the slide in
+ * its Newton step, and for a chamber flow Q(p) ~ Q(p0) + g (p - p0), g < 0,
+ * as the inflow *q_in plus the leak conductance *g_leak = -g joining G_l. */
+static void discrepancy(const mjModel* m, const valve_instance* v, const mjData* d,
+                        const mjtNum* st, double i_a, double i_b,
+                        v2d_discrepancy_output* out, double* q_in, double* g_leak) {
+  memset(out, 0, sizeof(*out));
+  *q_in = *g_leak = 0.0;
+  if (v->discrepancy_adr < 0 || m->numeric_data[v->discrepancy_adr] < 0.5) return;  /* no terms */
+  int valve_exp = param(m, v, P_valve_experiment) > 0.5;
+  v2d_discrepancy_input in = {
+      valve_exp ? d->userdata[3] : d->qpos[v->qpos_spool], valve_exp ? 0.0 : d->qvel[v->dof_spool],
+      d->qpos[v->qpos_rotor], d->qvel[v->dof_rotor], d->qpos[v->qpos_slide], d->qvel[v->dof_slide],
+      st[ST_CHAMBER_PRESSURE], d->userdata[2], i_a, i_b, d->time,
+      param(m, v, P_R) * tan(param(m, v, P_beta)), cos(param(m, v, P_beta)), param(m, v, P_h0),
+      param(m, v, P_r_d), (int)lrint(param(m, v, P_Z))};
+  if (v2d_discrepancy_eval(m->numeric_data + v->discrepancy_adr, v->discrepancy_size, &in, out) < 0) {
+    return;   /* a malformed table adds nothing (model.py never writes one) */
+  }
+  double g = out->slope[V2D_PORT_CHAMBER] < 0.0 ? out->slope[V2D_PORT_CHAMBER] : 0.0;
+  *g_leak = -g;
+  *q_in = out->port[V2D_PORT_CHAMBER] - g * st[ST_CHAMBER_PRESSURE];
 }
 
 static void valve_compute(const mjModel* m, mjData* d, int instance,
@@ -242,13 +275,18 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
   double i_a, i_b;
   window_currents(m, v, d, st, &i_a, &i_b);
   double t_e = v2d_stepper_torque(param(m, v, P_T_m), Z, i_a, i_b, rotor);
+  v2d_discrepancy_output dq;
+  double q_in, g_leak;
+  discrepancy(m, v, d, st, i_a, i_b, &dq, &q_in, &g_leak);
+  bp.G_l += g_leak;
   double T_d = param(m, v, P_T_d);
   double t_detent = T_d != 0.0 ? -T_d * sin(4.0 * Z * rotor) : 0.0;
   double w_rotor = d->qvel[v->dof_rotor];
   double w_twist = w_rotor - d->qvel[v->dof_spool];
   double coupling_half = m->tendon_damping[v->coupling] * w_twist;
   d->actuator_force[v->act_stepper] = t_e + t_detent -
-      m->dof_damping[v->dof_rotor] * w_rotor - coupling_half;
+      m->dof_damping[v->dof_rotor] * w_rotor - coupling_half +
+      dq.port[V2D_PORT_ROTOR] - dq.port[V2D_PORT_COUPLING];
   st[ST_STEPPER_TORQUE] = t_e;
   if (param(m, v, P_valve_experiment) < 0.5) {
     double lag = Z * (d->userdata[2] - rotor);
@@ -263,11 +301,13 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
   double w_spool = d->qvel[v->dof_spool];
   double s_rot = 0.0, t_fric = 0.0, T_f = param(m, v, P_T_f);
   if (T_f != 0.0) t_fric = v2d_coulomb(T_f, w_spool, 0.01, &s_rot);
+  if (dq.slope[V2D_PORT_SPOOL] < 0.0) s_rot -= dq.slope[V2D_PORT_SPOOL];
   double s_rot_used = d->ctrl[v->act_spool_damping];
   d->ctrl[v->act_spool_damping] = s_rot;
   d->actuator_force[v->act_spool] =
       t_fric - param(m, v, P_T_L) + s_rot_used * w_spool -
-      m->dof_damping[v->dof_spool] * w_spool + coupling_half;
+      m->dof_damping[v->dof_spool] * w_spool + coupling_half +
+      dq.port[V2D_PORT_SPOOL] + dq.port[V2D_PORT_COUPLING];
 
   /* --- hydraulic bridge on the spool slide (section 3) --- */
   double h = m->opt.timestep;
@@ -281,8 +321,9 @@ static void valve_compute(const mjModel* m, mjData* d, int instance,
   double F_c = param(m, v, P_F_c);
   int compressible = param(m, v, P_oil_compressible) > 0.5;
   slide_step c = {&bp, lead, spool_angle_mid(m, v, d), x0, v0, mass, h,
-                  f_spring, b_x, F_c, st[ST_CHAMBER_PRESSURE], 0.0, 0.0,
-                  compressible};
+                  f_spring + dq.port[V2D_PORT_SLIDE], b_x, F_c, q_in,
+                  dq.slope[V2D_PORT_SLIDE] < 0.0 ? dq.slope[V2D_PORT_SLIDE] : 0.0,
+                  st[ST_CHAMBER_PRESSURE], 0.0, 0.0, compressible};
   /* guess: the last step's velocity change carried on; Newton converges
    * quadratically, so stopping when a step is below 1e-7 m/s leaves an error
    * far below that (x moves 2.5e-12 m a step at most: nothing measurable) */
@@ -324,12 +365,16 @@ static void valve_advance(const mjModel* m, mjData* d, int instance) {
     double theta = param(m, v, P_valve_experiment) > 0.5
                        ? d->userdata[3] : d->qpos[v->qpos_spool];
     double x = d->qpos[v->qpos_slide];
+    v2d_discrepancy_output dq;
+    double q_in, g_leak;
+    discrepancy(m, v, d, st, st[ST_CURRENT_A], st[ST_CURRENT_B], &dq, &q_in, &g_leak);
+    bp.G_l += g_leak;
     double volume = area_l * (param(m, v, P_L_V) + x);
     if (volume < 1e-3 * area_l * param(m, v, P_L_V)) {
       volume = 1e-3 * area_l * param(m, v, P_L_V);
     }
     st[ST_CHAMBER_PRESSURE] = v2d_chamber_pressure_step(
-        &bp, lead * theta - x, d->qvel[v->dof_slide], st[ST_CHAMBER_PRESSURE],
+        &bp, lead * theta - x, d->qvel[v->dof_slide] - q_in / area_l, st[ST_CHAMBER_PRESSURE],
         param(m, v, P_bulk_modulus), volume, h);
   }
   if (!isfinite(d->qpos[v->qpos_slide]) || !isfinite(d->qpos[v->qpos_rotor]) ||
