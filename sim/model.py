@@ -158,18 +158,24 @@ _BUILT_MAX = 64
 
 def build_model(params: ValveParameters, effects: tuple[Effect, ...] = (),
                 experiment: str = "digital", dt: float | None = None,
-                scene: bool = False) -> tuple[mujoco.MjModel, PhysicsSetup]:
+                scene: bool = False, discrepancy: tuple = ()) -> tuple[mujoco.MjModel, PhysicsSetup]:
     """Compile the valve and apply `params` and `effects` to the compiled model.
 
+    `discrepancy`: discovered terms acting in the plugin (docs/physics.md 12), each
+    with `row()` -> (port, kind, variable, p1, p2, coefficient).
     The last few models are kept (the same valve is usually simulated many times);
     callers must not modify the returned model.
     """
+    table = discrepancy_table(discrepancy)
     key = (params, tuple((e.name, tuple(sorted(e.params.items()))) for e in effects),
-           experiment, dt, scene)
+           experiment, dt, scene, tuple(table))
     hit = _BUILT.get(key)
     if hit is not None:
         return hit
     built = _build_model(params, effects, experiment, dt, scene)
+    if discrepancy:
+        built[0].numeric("valve2d/discrepancy").data[:] = table
+        built[0].opt.disableactuator = 0    # the implicit damping channel serves the terms too
     if len(_BUILT) >= _BUILT_MAX:
         _BUILT.pop(next(iter(_BUILT)))
     _BUILT[key] = built
@@ -213,6 +219,21 @@ def _build_model(params, effects, experiment, dt, scene):
     # this MuJoCo 4.0.1 keeps the compiled J_r in the mass matrix)
     mujoco.mj_setConst(m, scratch_data(m)[0])
     return m, setup
+
+
+DISCREPANCY_MAX_TERMS = 8   # V2D_DISCREPANCY_MAX_TERMS of valve_discrepancy.h
+
+
+def discrepancy_table(terms) -> np.ndarray:
+    """The plugin's table of discovered terms (docs/physics.md 12):
+    [n, then per term port, kind, variable, p1, p2, coefficient]."""
+    table = np.zeros(1 + 6 * DISCREPANCY_MAX_TERMS)
+    if len(terms) > DISCREPANCY_MAX_TERMS:
+        raise Valve2dError(f"{len(terms)} discovered terms in the plugin: at most {DISCREPANCY_MAX_TERMS}")
+    table[0] = len(terms)
+    for k, term in enumerate(terms):
+        table[1 + 6 * k: 7 + 6 * k] = term.row()
+    return table
 
 
 def plugin_state_layout() -> dict[str, int]:

@@ -37,6 +37,8 @@
     <numeric name="valve2d/T_f" data="0"/>
     <numeric name="valve2d/T_L" data="0"/>
     <numeric name="valve2d/valve_experiment" data="0"/>
+    <!-- discovered terms (docs/physics.md 12): [n, then per term port, kind, variable, p1, p2, c] -->
+    <numeric name="valve2d/discrepancy" size="49"/>
   </custom>
 
   <asset>
