@@ -43,6 +43,7 @@ class Run:
     mode: str = "pwm"
     dt: float | None = None
     label: str = ""
+    discovered: tuple = ()               # discovered terms (docs/physics.md 12; valve2d.sim.discovery)
 
 
 @dataclass
@@ -100,7 +101,8 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -
     for run in runs:
         if not (math.isfinite(run.duration) and run.duration > 0):
             raise Valve2dError(f"--duration = {run.duration} s must be positive")
-        m, setup = build_model(run.params, run.effects, run.experiment, run.dt)
+        m, setup = build_model(run.params, run.effects, run.experiment, run.dt,
+                               discrepancy=tuple(term for term in run.discovered if term.in_plugin))
         h = m.opt.timestep
         n_steps = int(round(run.duration / h))
         ctrl, schedule = _controls(run, setup, n_steps, h)
@@ -160,10 +162,15 @@ def _result(item, init, states, off, layout) -> SimulationResult:
     # p_c is computed during the step that starts at t_i: states[i+1] holds it
     pressure = np.concatenate([ps[1:, layout["chamber_pressure"]], ps[-1:, layout["chamber_pressure"]]])
     s = setup.sensor
+    theta = measured(t, theta_true, s["tau_theta"], s["k_theta"])
+    x = measured(t, x_true, s["tau_x"], s["k_x"])
+    if run.discovered:   # discovered sensor-port terms act on the measured signals
+        from .discovery.sensor import measured_with_terms
+
+        theta = measured_with_terms(run.discovered, "theta", t, theta)
+        x = measured_with_terms(run.discovered, "x", t, x)
     return SimulationResult(
-        run=run, t=t, u=u,
-        theta=measured(t, theta_true, s["tau_theta"], s["k_theta"]),
-        x=measured(t, x_true, s["tau_x"], s["k_x"]),
+        run=run, t=t, u=u, theta=theta, x=x,
         theta_true=theta_true, x_true=x_true, field_angle=field_angle,
         command_angle=command_angle, rotor_angle=q[:, qa["rotor"]],
         chamber_pressure=pressure, slips=ps[:, layout["slips"]].copy(), dt=h,
