@@ -5,8 +5,8 @@ y_v = k*y(t - tau) (sensor_gain, sensor_delay), additively over its terms:
 
     y_meas = y_v + sum_k c_k * b_k(y_v)
 
-with a static basis of kinds.py (e.g. c*y^2, an even nonlinearity) or a sensor
-dynamic:
+with a static basis of terms.KINDS (e.g. c*y^2, an even nonlinearity), a line
+the sensor picks up (c*sin(2 pi f t + phi), variable time), or a sensor dynamic:
 
     lowpass:  b(y) = y_f - y,    y_f' = 2 pi f (y - y_f), y_f(0) = y(0), integrated
               exactly for y linear between samples (the discretisation of
@@ -52,6 +52,8 @@ def lowpass(t: np.ndarray, y: np.ndarray, corner_hz: float) -> np.ndarray:
 
 
 def sensor_basis(term, t: np.ndarray, y: np.ndarray) -> np.ndarray:
+    if term.variable == "time":           # a line picked up by the sensor (kind sine)
+        return KINDS[term.kind].basis(t, term.p1, term.p2)
     if term.kind == "lowpass":
         return lowpass(t, y, term.p1) - y
     if term.kind == "play":

@@ -161,9 +161,9 @@ class Term:
         if port.in_plugin and (kind.code is None or var.code is None):
             raise Valve2dError(f"discovered term: kind '{self.kind}' of variable '{self.variable}' cannot act at "
                                f"the {self.port} port (sensor dynamics and the measured signal belong to a sensor port)")
-        if not port.in_plugin and var.code is not None:
+        if not port.in_plugin and self.variable not in ("measured", "time"):
             raise Valve2dError(f"discovered term: a sensor port ({self.port}) takes the measured signal "
-                               f"(variable 'measured'), not '{self.variable}'")
+                               f"(variable 'measured') or time, not '{self.variable}'")
         if self.kind in ("tanh", "lowpass") and not self.p1 > 0:
             raise Valve2dError(f"discovered term {self.port}/{self.kind}: its {kind.inner[0]} p1 = {self.p1} "
                                f"must be positive")
@@ -226,7 +226,9 @@ class Term:
                 arg = f"2*pi*{self.p1 / (2 * math.pi):.4g} Hz*t"
             else:
                 arg = f"{self.p1:.4g}*{u}"
-            return f"sin({arg} + {self.p2:.3g})" if self.p2 else f"sin({arg})"
+            if not self.p2:
+                return f"sin({arg})"
+            return f"sin({arg} {'-' if self.p2 < 0 else '+'} {abs(self.p2):.3g})"
         if k == "lowpass":
             return f"(lowpass_{self.p1:.4g} Hz({u}) - {u})"
         if k == "play":

@@ -1,0 +1,150 @@
+"""Sensitivity columns and sparse regression (docs/physics.md 12.5).
+
+The residual's equation error is never formed by differentiating noisy data.
+For each candidate term phi_k at its port, the output sensitivity
+
+    psi_k = d(r)/d(c_k) at c = 0  ~  (r(c_k = eps_k) - r(0)) / eps_k
+
+is one rollout of the model with a small coefficient on that term: the
+linearised response of the whole valve (stepper, coupling, bridge, sensors) to
+that term along its own trajectory, band-limited, aligned and weighted exactly
+as the residual r (residuals.Evaluation.vector, time-domain blocks). The
+residual is then regressed on the columns,
+
+    min_c || r0 + Psi c ||^2,
+
+sparsely, by sequentially thresholded least squares (STLSQ, Brunton et al.
+2016, as pysindy's STLSQ: ridge-regularised least squares on unit-norm
+columns, every group whose coefficient falls below a threshold removed,
+repeated until nothing changes). A group is a term, or a harmonic's sine and
+cosine together. Written here rather than taken from pysindy: pysindy's
+optimizers would take the precomputed matrix, but they threshold single
+columns (no groups), and the rest of pysindy (libraries of functions of
+differentiated data) is what this design avoids; STLSQ itself is a dozen lines.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..diagnosis.residuals import evaluate
+
+STLSQ_THRESHOLD = 0.08     # a group must account for 8 % of the residual's norm to stay
+STLSQ_RIDGE = 1e-2         # on unit-norm columns: damps directions of near-collinear columns
+MAX_TERMS = 2              # per candidate model
+
+
+def td_vector(ev, targets) -> np.ndarray:
+    """The time-domain part of Evaluation.vector (the high-band power blocks are not
+    linear in the coefficients)."""
+    v = ev.vector(targets)
+    parts = [v[sl] for key, sl in ev.block_slices(targets) if key[0] != "hf"]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def block_rows(ev, targets) -> dict:
+    """Row slices of td_vector per (recording index, signal)."""
+    return {key: sl for key, sl in ev.block_slices(targets) if key[0] != "hf"}
+
+
+@dataclass
+class Columns:
+    """Sensitivity columns of the candidates on one split."""
+
+    indices: list            # recording indices
+    r0: np.ndarray           # the base model's weighted residual (td_vector)
+    psi: np.ndarray          # (rows, candidates): d r / d c
+    rows: dict               # (i, sig) -> slice
+    failed: list             # candidates whose probe run could not be simulated
+    shift: float
+
+
+def sensitivity_columns(replayer, targets, base, candidates, indices, r0_eval, dt) -> Columns:
+    """psi_k for every candidate on `indices` (one batch of rollouts), at the time
+    shift of the base evaluation `r0_eval` (its residual r0 is the regressand)."""
+    shift = r0_eval.shift
+    specs = [base] + [base.with_terms([c.term]) for c in candidates]
+    preds = replayer.predict(specs, indices, dt)
+    ev0 = evaluate(targets, preds[0], indices, shift)
+    v0 = td_vector(ev0, targets)
+    psi = np.zeros((len(v0), len(candidates)))
+    failed = []
+    for k, (c, p) in enumerate(zip(candidates, preds[1:])):
+        ev = evaluate(targets, p, indices, shift)
+        if ev.failed:
+            failed.append(k)
+            continue
+        psi[:, k] = (td_vector(ev, targets) - v0) / c.probe
+    return Columns(list(indices), td_vector(r0_eval, targets), psi, block_rows(r0_eval, targets), failed, shift)
+
+
+def _ridge(A, b, ridge):
+    m = A.shape[1]
+    return np.linalg.solve(A.T @ A + ridge * np.eye(m), A.T @ b)
+
+
+def stlsq(psi: np.ndarray, r0: np.ndarray, groups: list, threshold: float = STLSQ_THRESHOLD,
+          ridge: float = STLSQ_RIDGE, max_groups: int = MAX_TERMS, max_iter: int = 20) -> dict:
+    """Sequentially thresholded least squares over groups of columns.
+
+    Solves psi c ~ -r0. Columns are scaled to unit norm; a group stays while the
+    norm of its (scaled) coefficients is at least `threshold` * ||r0||; at most
+    `max_groups` (the largest) survive. Returns {group: [column indices]} of the
+    survivors."""
+    b = -r0
+    bn = float(np.linalg.norm(b))
+    norms = np.linalg.norm(psi, axis=0)
+    usable = [k for k in range(psi.shape[1]) if norms[k] > 0]
+    if bn == 0 or not usable:
+        return {}
+    A = psi / np.where(norms > 0, norms, 1.0)
+    members: dict = {}
+    for k in usable:
+        members.setdefault(groups[k], []).append(k)
+    active = dict(members)
+    for _ in range(max_iter):
+        cols = [k for g in active for k in active[g]]
+        xi = _ridge(A[:, cols], b, ridge)
+        size = {g: 0.0 for g in active}
+        for k, v in zip(cols, xi):
+            size[groups[k]] += v * v
+        keep = {g: ks for g, ks in active.items() if math.sqrt(size[g]) >= threshold * bn}
+        if len(keep) == len(active) or not keep:
+            active = keep
+            break
+        active = keep
+    if len(active) > max_groups:
+        cols = [k for g in active for k in active[g]]
+        xi = _ridge(A[:, cols], b, ridge)
+        size = {g: 0.0 for g in active}
+        for k, v in zip(cols, xi):
+            size[groups[k]] += v * v
+        top = sorted(active, key=lambda g: -size[g])[:max_groups]
+        active = {g: active[g] for g in top}
+    return active
+
+
+def least_squares(psi: np.ndarray, r0: np.ndarray, cols: list) -> tuple[np.ndarray, float]:
+    """Coefficients c (natural units) of the columns `cols` and the share of ||r0||^2
+    they remove."""
+    A = psi[:, cols]
+    norms = np.linalg.norm(A, axis=0)
+    An = A / np.where(norms > 0, norms, 1.0)
+    xi, *_ = np.linalg.lstsq(An, -r0, rcond=1e-10)
+    c = xi / np.where(norms > 0, norms, 1.0)
+    rest = r0 + A @ c
+    base = float(r0 @ r0)
+    return c, (1.0 - float(rest @ rest) / base) if base > 0 else 0.0
+
+
+def explained_share(psi: np.ndarray, r0: np.ndarray, cols: list, c: np.ndarray) -> float:
+    base = float(r0 @ r0)
+    rest = r0 + psi[:, cols] @ c
+    return (1.0 - float(rest @ rest) / base) if base > 0 else 0.0
+
+
+def correlation(a: np.ndarray, b: np.ndarray) -> float:
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    return float(a @ b) / (na * nb) if na > 0 and nb > 0 else 0.0
