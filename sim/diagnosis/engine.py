@@ -136,8 +136,10 @@ def _grow(bar, more: int):
         bar.refresh()
 
 
-def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, progress: bool = True) -> Outcome:
-    """Diagnose the recording set in `directory` (see the module docstring)."""
+def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, progress: bool = True,
+             discover: bool = False) -> Outcome:
+    """Diagnose the recording set in `directory` (see the module docstring). `discover`:
+    run the discovery stage (docs/physics.md 12) even when the vocabulary explains the set."""
     clock = time.perf_counter()
     timing = {}
     recs = read_recording_set(directory)
@@ -240,6 +242,15 @@ def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, pr
         _verdict(result, chosen, nom_held, final_eval, targets, features, infos, candidates, recs)
         result["split"] = {"fit": [recs[i].name for i in fit_idx], "heldout": [recs[i].name for i in held_idx]}
         result["scores"] = {"nominal_fit": _r(nom_fit.score), "nominal_heldout": _r(nom_held.score)}
+        # --- discovery stage (docs/physics.md 12; engine hook, to re-apply on the rebuilt engine) ---
+        if discover or result["verdict"] == "unexplained" or mismatch_findings(final_eval, targets):
+            from ..discovery.engine_hook import run_discovery
+
+            t_dis = time.perf_counter()
+            final, final_preds, final_eval = run_discovery(
+                result, replayer, targets, nominal, final, final_preds, final_eval, fit_idx, held_idx, hyps, nom_held,
+                quick, bar)
+            timing["discovery_s"] = round(time.perf_counter() - t_dis, 2)
         t_disc = time.perf_counter()
         fs = float(np.median([inf.sample_rate_hz for inf in infos]))
         disc = []
@@ -294,6 +305,9 @@ def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, pr
     timing["screen_dt_s"] = SCREEN_TIMESTEP_S
     timing["fit_dt_s"] = DEFAULT_TIMESTEP_S
     timing["quick"] = quick
+    if discover and "discovery" not in result:
+        result["discovery"] = {"found": False, "note": "no mismatch: the nominal model agrees with every "
+                               "recording within noise and tolerance, so there is nothing to discover"}
     result["timing"] = timing
     return Outcome(result, recs, infos, targets, nominal, final, ev_nom, final_eval, preds, final_preds,
                    features, candidates)

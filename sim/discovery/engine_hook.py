@@ -1,0 +1,134 @@
+"""How the diagnosis calls the discovery stage (one call from diagnosis/engine.py).
+
+The base is the nominal model and, when the vocabulary stage chose effects (a
+claim or a partial explanation), also its final model; the better by the
+penalised held-out score is kept. Today's engine has a fit /
+held-out split; the held-out recordings are divided into a selection split
+(they choose between discovered candidates) and a test split (they only
+report), alternately down the base model's residual energy so that both are
+alike in what they can show. The test recordings took part in the vocabulary
+stage's choice (as its held-out split), never in the discovery's; the report
+says so. A rebuilt engine with its own fit / selection / test split passes
+those instead.
+
+The verdict follows the engine's own acceptance: with the discovered terms
+the model must pass the mismatch test on every recording (or remove 90 % of
+the held-out excess with what remains under twice the set tolerance) for
+`explained`; the discovered entries are labelled `"discovered": true`.
+Otherwise the verdict stays `unexplained` and the discovered model is listed
+as a candidate.
+"""
+from __future__ import annotations
+
+import math
+
+from ..diagnosis.noise import SET_TOLERANCE
+from ..diagnosis.select import PENALTY_PER_PARAMETER
+from ..model import DEFAULT_TIMESTEP_S
+from .replay import DiscoveryReplayer
+from .stage import Budget, Splits, discover
+
+EXPLAINED_SHARE = 0.9       # as diagnosis/engine.py
+
+
+def split_heldout(ev, held_idx) -> tuple[list, list]:
+    """(selection, test): the held-out recordings ranked by the base residual's excess
+    energy and dealt alternately."""
+    energy = {i: 0.0 for i in held_idx}
+    for (i, _sig), b in ev.blocks.items():
+        if i in energy:
+            energy[i] += b.excess.excess_nrmse ** 2
+    ranked = sorted(held_idx, key=lambda i: -energy[i])
+    if len(ranked) < 2:
+        return sorted(ranked), []
+    return sorted(ranked[::2]), sorted(ranked[1::2])
+
+
+def _vocabulary_parameters(result) -> list:
+    out = []
+    for e in result.get("explanation", []) + result.get("partial_explanation", []) + result.get("recalibration", []):
+        out += list(e.get("params", {}))
+    return out
+
+
+def _penalised(disc, n_vocabulary) -> float:
+    """Held-out (selection) score of a discovery's final model, plus the complexity
+    penalty of all its fitted parameters (vocabulary ones included)."""
+    if not disc.found:
+        return math.inf
+    ev = disc.evaluations["final"]["selection"]
+    return ev.score + PENALTY_PER_PARAMETER * (n_vocabulary + disc.chosen.n_params)
+
+
+def run_discovery(result, replayer, targets, nominal, final, final_preds, final_eval, fit_idx, held_idx, hyps,
+                  nom_held, quick, progress):
+    """Run the stage on the nominal model and, when the vocabulary stage chose effects, on
+    its final model too (a partial vocabulary explanation may have absorbed part of what
+    is missing, or be part of the truth); the better by the penalised held-out score is
+    folded into `result`. Returns the (possibly new) final model, predictions and evaluation."""
+    from ..diagnosis.engine import mismatch_findings
+
+    selection, test = split_heldout(final_eval, held_idx)
+    rejected = {r["hypothesis"]: r["why"] for r in result.get("rejected", [])}
+    budget = Budget(refits=3, nfev=8) if quick else Budget()
+    splits = Splits(list(fit_idx), selection, test)
+    bases = [(nominal, 0)]
+    if final != nominal:
+        bases.append((final, len(_vocabulary_parameters(result))))
+    runs = [(discover(replayer, targets, b, splits, vocabulary=hyps, rejected=rejected, budget=budget,
+                      progress=progress), n) for b, n in bases]
+    disc, _ = min(runs, key=lambda rn: _penalised(*rn))
+    for rn, _ in runs:      # the engine's rollout count includes the discovery's
+        replayer.rollouts += rn.rollouts
+        replayer.steps += rn.steps
+    summary = disc.summary()
+    summary["base"] = ("the nominal model" if disc.base.base() == nominal else
+                       "the vocabulary stage's model (" + ", ".join(_vocabulary_parameters(result)) + ")")
+    if len(runs) > 1:
+        summary["bases_tried"] = [{"base": "nominal" if rn.base.base() == nominal else "vocabulary model",
+                                   "found": rn.found, "penalised_heldout_score": _penalised(rn, n)}
+                                  for rn, n in runs]
+    if disc.found and disc.base.base() == nominal:
+        result.pop("explanation", None)
+        result.pop("partial_explanation", None)
+        result["explanation"] = []
+    summary["splits_note"] = ("selection and test are the vocabulary stage's held-out recordings, divided; the "
+                              "test recordings took no part in choosing the discovered terms")
+    result["discovery"] = summary
+    if not disc.found:
+        return final, final_preds, final_eval
+    entries = disc.entries()
+    after = disc.evaluations["final"]["all"]
+    every = sorted(set(fit_idx) | set(held_idx))
+    preds = DiscoveryReplayer.wrap(replayer).predict([disc.spec], every, DEFAULT_TIMESTEP_S)[0]
+    findings = mismatch_findings(after, targets)
+    held = disc.evaluations["final"]
+    held_scores = [held[k].score for k in ("selection", "test") if held[k] is not None]
+    excess0 = max(nom_held.score - 1.0, 1e-12)
+    excess1 = max(max(held_scores) - 1.0, 0.0) if held_scores else math.inf
+    removed = 1.0 - excess1 / excess0
+    small = all(v <= 2 * SET_TOLERANCE for v in after.excess_nrmse().values())
+    vocabulary = result.get("explanation") or result.pop("partial_explanation", [])
+    if not findings or (removed >= EXPLAINED_SHARE and small):
+        result["verdict"] = "explained"
+        result["explanation"] = vocabulary + entries
+        result.pop("partial_explanation", None)
+        result.pop("suggestion", None)
+        result["remaining"] = findings
+        result["verdict_note"] = (
+            ("the final model, with terms discovered outside the vocabulary (labelled discovered), agrees with "
+             "every recording within noise and tolerance") if not findings else
+            (f"with the discovered terms {100 * removed:.0f} % of the held-out excess is removed; what remains "
+             f"({', '.join(f'{k} {100 * v:.2f} %' for k, v in after.excess_nrmse().items())}) is under twice the "
+             f"set tolerance"))
+    else:
+        result["verdict"] = "unexplained"
+        result["partial_explanation"] = vocabulary + entries
+        result["explanation"] = []
+        summary["candidate"] = entries
+        result["remaining"] = findings
+        result["verdict_note"] = (f"a discovered model improves the held-out recordings ({100 * removed:.0f} % of "
+                                  f"the excess removed) but a real mismatch remains ({len(findings)} finding(s)): "
+                                  f"it is listed as a candidate, not claimed")
+        return final, final_preds, final_eval
+    return disc.spec, preds, after
