@@ -78,7 +78,8 @@ def campaigns(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def outcomes(campaigns):
-    return {k: diagnose(v, quick=True, progress=False) for k, v in campaigns.items()}
+    # the vocabulary alone (discover=False): tests/test_discovery_engine.py runs the discovery stage
+    return {k: diagnose(v, quick=True, progress=False, discover=False) for k, v in campaigns.items()}
 
 
 # ------------------------------------------------------------------ verdicts

@@ -35,7 +35,7 @@ def run(args) -> int:
     if args.seed < 0:
         raise Valve2dError(f"--seed {args.seed} must be a non-negative integer")
     outcome = diagnose(args.directory, params_file=args.params, seed=args.seed, quick=args.quick,
-                       progress=not args.no_progress, discover=args.discover)
+                       progress=not args.no_progress, discover=True if args.discover else None)
     # --- discovery (docs/physics.md 12; cli hook, to re-apply on merge): the report shows the
     # discovered entries in their own section, the discovered model is written beside it ---
     from ..discovery.cli_hook import write_discovery

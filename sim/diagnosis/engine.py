@@ -137,9 +137,10 @@ def _grow(bar, more: int):
 
 
 def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, progress: bool = True,
-             discover: bool = False) -> Outcome:
-    """Diagnose the recording set in `directory` (see the module docstring). `discover`:
-    run the discovery stage (docs/physics.md 12) even when the vocabulary explains the set."""
+             discover: bool | None = None) -> Outcome:
+    """Diagnose the recording set in `directory` (see the module docstring). `discover`
+    (docs/physics.md 12): None runs the discovery stage when a real mismatch remains after
+    the vocabulary, True also when the vocabulary explains the set, False never."""
     clock = time.perf_counter()
     timing = {}
     recs = read_recording_set(directory)
@@ -243,7 +244,8 @@ def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, pr
         result["split"] = {"fit": [recs[i].name for i in fit_idx], "heldout": [recs[i].name for i in held_idx]}
         result["scores"] = {"nominal_fit": _r(nom_fit.score), "nominal_heldout": _r(nom_held.score)}
         # --- discovery stage (docs/physics.md 12; engine hook, to re-apply on the rebuilt engine) ---
-        if discover or result["verdict"] == "unexplained" or mismatch_findings(final_eval, targets):
+        if discover or (discover is None and (result["verdict"] == "unexplained"
+                                              or mismatch_findings(final_eval, targets))):
             from ..discovery.engine_hook import run_discovery
 
             t_dis = time.perf_counter()
