@@ -20,6 +20,7 @@ from pathlib import Path
 
 from ..effects import effects_from_list
 from ..errors import Valve2dError
+from ..parameters import parse_assignment
 from .terms import Term
 
 FORMAT = "valve2d discovered model 1"
@@ -91,3 +92,24 @@ def save(model: dict, path) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+def apply_to(path, params, effects, assignments=()) -> tuple:
+    """(params, effects, terms) of a simulation that replays the model file on top of a
+    command line's valve: the file's base parameters override the parameter set, the
+    command line's --set assignments override those; the file's base effects join the
+    command line's (an effect in both is an error)."""
+    model = load(path)
+    if model.params:
+        try:
+            params = params.replace(**model.params)
+        except Valve2dError as exc:
+            raise Valve2dError(f"{path}: base params: {exc}") from None
+        overrides = dict(parse_assignment(a) for a in assignments)
+        if overrides:
+            params = params.replace(**overrides)
+    names = {e.name for e in effects}
+    both = sorted(names & {e.name for e in model.effects})
+    if both:
+        raise Valve2dError(f"{path}: effect '{both[0]}' is in the discovered model's base and on the command line")
+    return params, tuple(effects) + tuple(model.effects), model.terms

@@ -268,4 +268,7 @@ class Term:
             except (TypeError, ValueError):
                 raise Valve2dError(f"{where}: {name} = {v!r} is not a number") from None
         p = values[1:] + [0.0] * (2 - len(values[1:]))
-        return cls(str(d["port"]), kind.name, str(d["variable"]), values[0], p[0], p[1])
+        try:
+            return cls(str(d["port"]), kind.name, str(d["variable"]), values[0], p[0], p[1])
+        except Valve2dError as exc:
+            raise Valve2dError(f"{where}: {str(exc).removeprefix('discovered term: ')}") from None
