@@ -49,6 +49,9 @@ def configure_parser(p) -> None:
     p.add_argument("--experiment", default="digital", choices=list(EXPERIMENTS),
                    help="digital: u -> controller -> valve; valve: spool rotation imposed (paper Fig. 4)")
     add_valve_arguments(p)
+    p.add_argument("--discovered", metavar="FILE.json",
+                   help="replay a discovered model (valve2d diagnose's <report>_discovered.json; docs/physics.md 12): "
+                        "its base parameters and effects, then --set and --effect, plus its discovered terms")
     p.add_argument("--out", metavar="OUT.csv", help="write the recording (and OUT.json sidecar)")
     p.add_argument("--video", metavar="OUT.mp4", help="render the run off-screen (.mp4 or .gif)")
 
@@ -83,11 +86,20 @@ def command_from_args(args, params):
 
 def run(args) -> int:
     params, effects = valve_from_args(args)
+    discovered = ()
+    if args.discovered:   # discovery hook (docs/physics.md 12; to re-apply on merge)
+        from .discovery.model_file import apply_to
+
+        params, effects, discovered = apply_to(args.discovered, params, effects, args.set)
     command, duration, label = command_from_args(args, params)
-    result = simulate(Run(command, duration, params, effects, args.experiment, args.mode, args.dt, label))
+    result = simulate(Run(command, duration, params, effects, args.experiment, args.mode, args.dt, label,
+                          discovered=discovered))
     report_slips(result)
     if args.out:
-        write_recording(args.out, result.columns(), result_sidecar(result, label))
+        sidecar = result_sidecar(result, label)
+        if discovered:
+            sidecar["discovered"] = [t.to_dict() for t in discovered]
+        write_recording(args.out, result.columns(), sidecar)
         print(f"wrote {args.out} ({len(result.t)} samples, dt = {result.dt:g} s)")
     if args.video:
         from .render import render_video
