@@ -31,17 +31,23 @@ from .stage import Budget, Splits, discover
 EXPLAINED_SHARE = 0.9       # as diagnosis/engine.py
 
 
-def split_heldout(ev, held_idx) -> tuple[list, list]:
-    """(selection, test): the held-out recordings ranked by the base residual's excess
-    energy and dealt alternately."""
+def split_heldout(ev, held_idx, experiments=None) -> tuple[list, list]:
+    """(selection, test): the held-out recordings of each experiment ranked by the base
+    residual's excess energy and dealt alternately, selection first (a lone recording of
+    an experiment goes to the selection)."""
     energy = {i: 0.0 for i in held_idx}
     for (i, _sig), b in ev.blocks.items():
         if i in energy:
             energy[i] += b.excess.excess_nrmse ** 2
-    ranked = sorted(held_idx, key=lambda i: -energy[i])
-    if len(ranked) < 2:
-        return sorted(ranked), []
-    return sorted(ranked[::2]), sorted(ranked[1::2])
+    groups: dict = {}
+    for i in held_idx:
+        groups.setdefault(experiments[i] if experiments else "", []).append(i)
+    selection, test = [], []
+    for members in groups.values():
+        ranked = sorted(members, key=lambda i: -energy[i])
+        selection += ranked[::2]
+        test += ranked[1::2]
+    return sorted(selection), sorted(test)
 
 
 def _vocabulary_parameters(result) -> list:
@@ -68,7 +74,7 @@ def run_discovery(result, replayer, targets, nominal, final, final_preds, final_
     folded into `result`. Returns the (possibly new) final model, predictions and evaluation."""
     from ..diagnosis.engine import mismatch_findings
 
-    selection, test = split_heldout(final_eval, held_idx)
+    selection, test = split_heldout(final_eval, held_idx, [tg.info.experiment for tg in targets])
     rejected = {r["hypothesis"]: r["why"] for r in result.get("rejected", [])}
     budget = Budget(refits=3, nfev=8) if quick else Budget()
     splits = Splits(list(fit_idx), selection, test)
@@ -77,7 +83,7 @@ def run_discovery(result, replayer, targets, nominal, final, final_preds, final_
         bases.append((final, len(_vocabulary_parameters(result))))
     runs = [(discover(replayer, targets, b, splits, vocabulary=hyps, rejected=rejected, budget=budget,
                       progress=progress), n) for b, n in bases]
-    disc, _ = min(runs, key=lambda rn: _penalised(*rn))
+    disc, n_base = min(runs, key=lambda rn: _penalised(*rn))
     for rn, _ in runs:      # the engine's rollout count includes the discovery's
         replayer.rollouts += rn.rollouts
         replayer.steps += rn.steps
@@ -88,10 +94,20 @@ def run_discovery(result, replayer, targets, nominal, final, final_preds, final_
         summary["bases_tried"] = [{"base": "nominal" if rn.base.base() == nominal else "vocabulary model",
                                    "found": rn.found, "penalised_heldout_score": _penalised(rn, n)}
                                   for rn, n in runs]
-    if disc.found and disc.base.base() == nominal:
-        result.pop("explanation", None)
-        result.pop("partial_explanation", None)
-        result["explanation"] = []
+    if disc.found and result["verdict"] == "explained" and final != nominal:
+        # the vocabulary's accepted explanation competes on the same held-out recordings
+        own = next(rn for rn, _ in runs if rn.base.base() == final)
+        vocabulary_score = own.evaluations["base"]["selection"].score + PENALTY_PER_PARAMETER * bases[1][1]
+        if vocabulary_score <= _penalised(disc, n_base):
+            summary["candidate"] = disc.entries()
+            summary["note"] = (f"a discovered model is not better than the vocabulary's accepted explanation "
+                               f"(penalised held-out score {_penalised(disc, n_base):.3g} vs {vocabulary_score:.3g}): "
+                               f"listed as a candidate")
+            return final, final_preds, final_eval
+        summary["replaces"] = {"explanation": result.get("explanation", []),
+                               "why": f"penalised held-out score {vocabulary_score:.3g} (vocabulary) vs "
+                                      f"{_penalised(disc, n_base):.3g} (discovered)"}
+    on_nominal = disc.base.base() == nominal
     summary["splits_note"] = ("selection and test are the vocabulary stage's held-out recordings, divided; the "
                               "test recordings took no part in choosing the discovered terms")
     result["discovery"] = summary
@@ -108,8 +124,11 @@ def run_discovery(result, replayer, targets, nominal, final, final_preds, final_
     excess1 = max(max(held_scores) - 1.0, 0.0) if held_scores else math.inf
     removed = 1.0 - excess1 / excess0
     small = all(v <= 2 * SET_TOLERANCE for v in after.excess_nrmse().values())
-    vocabulary = result.get("explanation") or result.pop("partial_explanation", [])
+    vocabulary = [] if on_nominal else (result.get("explanation") or result.get("partial_explanation", []))
     if not findings or (removed >= EXPLAINED_SHARE and small):
+        if on_nominal:      # the discovered terms replace what the vocabulary offered
+            result["recalibrated"] = {}
+            result.pop("recalibration", None)
         result["verdict"] = "explained"
         result["explanation"] = vocabulary + entries
         result.pop("partial_explanation", None)
@@ -121,14 +140,12 @@ def run_discovery(result, replayer, targets, nominal, final, final_preds, final_
             (f"with the discovered terms {100 * removed:.0f} % of the held-out excess is removed; what remains "
              f"({', '.join(f'{k} {100 * v:.2f} %' for k, v in after.excess_nrmse().items())}) is under twice the "
              f"set tolerance"))
-    else:
-        result["verdict"] = "unexplained"
-        result["partial_explanation"] = vocabulary + entries
-        result["explanation"] = []
+    else:   # the verdict stays the vocabulary's; the discovered model is a candidate
         summary["candidate"] = entries
-        result["remaining"] = findings
-        result["verdict_note"] = (f"a discovered model improves the held-out recordings ({100 * removed:.0f} % of "
-                                  f"the excess removed) but a real mismatch remains ({len(findings)} finding(s)): "
-                                  f"it is listed as a candidate, not claimed")
+        summary["note"] = (f"a discovered model improves the held-out recordings ({100 * removed:.0f} % of the "
+                           f"excess removed) but a real mismatch remains with it ({len(findings)} finding(s)): "
+                           f"listed as a candidate, not claimed")
+        if result["verdict"] == "unexplained":
+            result["verdict_note"] = result.get("verdict_note", "") + "; " + summary["note"]
         return final, final_preds, final_eval
     return disc.spec, preds, after

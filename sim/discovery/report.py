@@ -44,8 +44,7 @@ def markdown(result: dict) -> str:
                  f"{_g(j['heldout_score_before'])} | {_g(j['heldout_score'])} | {'yes' if j['accepted'] else 'no'} | "
                  f"{j['why']} |")
     L.append("")
-    entries = [e for e in result.get("explanation", []) + result.get("partial_explanation", [])
-               if e.get("discovered")]
+    entries = [e for e in result.get("explanation", []) if e.get("discovered")] or d.get("candidate", [])
     if not entries:
         L.append(f"**Nothing discovered**: {d.get('note', '')}\n")
         return "\n".join(L)

@@ -22,7 +22,8 @@ the vocabulary (docs/physics.md 12.5-12.6).
    excess; and, so that no term absorbs what two honest implementations of
    the same physics may differ by, the held-out excess it removes exceeds the
    set tolerance (0.75 %) on a signal or the recording tolerance (2 %) on one
-   recording. The chosen model is then reported on the test split, which took
+   recording, or it resolves a mismatch finding of the selection recordings
+   (the diagnosis's own test) without raising a new one. The chosen model is then reported on the test split, which took
    no part in choosing it.
 """
 from __future__ import annotations
@@ -494,6 +495,7 @@ def judge(j: Judged, ev_base) -> None:
     j.removed = _removed(base_sel, j.selection_eval) if j.selection_eval is not None else {}
     set_removed = max((v for k, v in j.removed.items() if not isinstance(k, tuple)), default=0.0)
     rec_removed = max((v for k, v in j.removed.items() if isinstance(k, tuple)), default=0.0)
+    resolved = _resolved(base_sel, j.selection_eval) if j.selection_eval is not None else 0
     if not math.isfinite(j.selection_score):
         j.why = "the fitted model could not be simulated on the selection recordings"
     elif fit_gain <= 0:
@@ -502,16 +504,37 @@ def judge(j: Judged, ev_base) -> None:
         j.why = (f"held-out score {base_sel.score:.3g} -> {j.selection_score:.3g}: a gain of {gain:.3g} "
                  f"(needs {need:.3g}: {PENALTY_PER_PARAMETER} per parameter, {j.n_params} parameter(s), and "
                  f"{100 * MIN_SHARE[0]:.0f} % of the excess {excess:.3g})")
-    elif set_removed <= SET_TOLERANCE and rec_removed <= RECORDING_TOLERANCE:
+    elif set_removed <= SET_TOLERANCE and rec_removed <= RECORDING_TOLERANCE and resolved <= 0:
         j.why = (f"held-out score {base_sel.score:.3g} -> {j.selection_score:.3g}, but the excess it removes "
                  f"({100 * set_removed:.2f} % NRMSE over the split, {100 * rec_removed:.2f} % on one recording) is "
                  f"within what two honest implementations of the same physics may differ by "
-                 f"({100 * SET_TOLERANCE:.2f} % / {100 * RECORDING_TOLERANCE:.0f} %)")
+                 f"({100 * SET_TOLERANCE:.2f} % / {100 * RECORDING_TOLERANCE:.0f} %), and it resolves no mismatch "
+                 f"finding of the selection recordings")
     else:
         j.accepted = True
         share = gain / excess if excess > 0 else 1.0
         j.why = (f"held-out score {base_sel.score:.3g} -> {j.selection_score:.3g} "
                  f"({'all' if share >= 1 else f'{100 * share:.0f} %'} of the excess removed)")
+
+
+def _findings(ev) -> set:
+    """The mismatch findings of an evaluation (the diagnosis's test: excess above the set
+    tolerance per signal, above the recording tolerance per block, and significant)."""
+    out = set()
+    for sig in ev.excess_nrmse():
+        p = ev.pooled(sig)
+        if p is not None and p.exceeds(SET_TOLERANCE):
+            out.add(sig)
+    for key, b in ev.blocks.items():
+        if b.excess.exceeds(RECORDING_TOLERANCE):
+            out.add(key)
+    return out
+
+
+def _resolved(before, after) -> int:
+    """Findings of `before` that `after` no longer has, or -1 if `after` has a new one."""
+    b, a = _findings(before), _findings(after)
+    return -1 if a - b else len(b - a)
 
 
 def _removed(before, after) -> dict:

@@ -228,6 +228,8 @@ class Term:
                 arg = f"{self.p1:.4g}*{u}"
             if not self.p2:
                 return f"sin({arg})"
+            if abs(self.p2 - 0.5 * math.pi) < 1e-12:
+                return f"cos({arg})"
             return f"sin({arg} {'-' if self.p2 < 0 else '+'} {abs(self.p2):.3g})"
         if k == "lowpass":
             return f"(lowpass_{self.p1:.4g} Hz({u}) - {u})"
