@@ -15,11 +15,12 @@ residual is then regressed on the columns,
 
 sparsely, by sequentially thresholded least squares (STLSQ, Brunton et al.
 2016, as pysindy's STLSQ: ridge-regularised least squares on unit-norm
-columns, every group whose coefficient falls below a threshold removed,
-repeated until nothing changes). A group is a term, or a harmonic's sine and
+columns, repeatedly thresholded), with the threshold on each group's marginal
+contribution to the fit (stlsq). A group is a term, or a harmonic's sine and
 cosine together. Written here rather than taken from pysindy: pysindy's
 optimizers would take the precomputed matrix, but they threshold single
-columns (no groups), and the rest of pysindy (libraries of functions of
+columns (no groups) and by coefficient size (which collinear columns defeat),
+and the rest of pysindy (libraries of functions of
 differentiated data) is what this design avoids; STLSQ itself is a dozen lines.
 """
 from __future__ import annotations
@@ -31,7 +32,7 @@ import numpy as np
 
 from ..diagnosis.residuals import evaluate
 
-STLSQ_THRESHOLD = 0.08     # a group must account for 8 % of the residual's norm to stay
+STLSQ_THRESHOLD = 0.08     # a group must add (8 %)^2 of ||r0||^2 to the fit to stay
 STLSQ_RIDGE = 1e-2         # on unit-norm columns: damps directions of near-collinear columns
 MAX_TERMS = 2              # per candidate model
 
@@ -80,49 +81,45 @@ def sensitivity_columns(replayer, targets, base, candidates, indices, r0_eval, d
     return Columns(list(indices), td_vector(r0_eval, targets), psi, block_rows(r0_eval, targets), failed, shift)
 
 
-def _ridge(A, b, ridge):
-    m = A.shape[1]
-    return np.linalg.solve(A.T @ A + ridge * np.eye(m), A.T @ b)
-
-
 def stlsq(psi: np.ndarray, r0: np.ndarray, groups: list, threshold: float = STLSQ_THRESHOLD,
-          ridge: float = STLSQ_RIDGE, max_groups: int = MAX_TERMS, max_iter: int = 20) -> dict:
+          ridge: float = STLSQ_RIDGE, max_groups: int = MAX_TERMS) -> dict:
     """Sequentially thresholded least squares over groups of columns.
 
-    Solves psi c ~ -r0. Columns are scaled to unit norm; a group stays while the
-    norm of its (scaled) coefficients is at least `threshold` * ||r0||; at most
-    `max_groups` (the largest) survive. Returns {group: [column indices]} of the
-    survivors."""
+    Solves psi c ~ -r0 (ridge-regularised, columns scaled to unit norm). The threshold
+    is on each group's marginal contribution, the residual energy that dropping it (and
+    refitting the rest) would add, rather than on the size of its coefficients: two
+    nearly collinear columns can carry large opposite coefficients that explain nothing.
+    While a group contributes less than threshold^2 * ||r0||^2, the weakest is dropped
+    and the rest refitted; then the weakest are dropped down to `max_groups`.
+    Returns {group: [column indices]} of the survivors."""
     b = -r0
-    bn = float(np.linalg.norm(b))
+    bb = float(b @ b)
     norms = np.linalg.norm(psi, axis=0)
     usable = [k for k in range(psi.shape[1]) if norms[k] > 0]
-    if bn == 0 or not usable:
+    if bb == 0 or not usable:
         return {}
-    A = psi / np.where(norms > 0, norms, 1.0)
-    members: dict = {}
+    A = psi[:, usable] / norms[usable]
+    G = A.T @ A
+    g = A.T @ b
+    where = {k: j for j, k in enumerate(usable)}
+    active: dict = {}
     for k in usable:
-        members.setdefault(groups[k], []).append(k)
-    active = dict(members)
-    for _ in range(max_iter):
-        cols = [k for g in active for k in active[g]]
-        xi = _ridge(A[:, cols], b, ridge)
-        size = {g: 0.0 for g in active}
-        for k, v in zip(cols, xi):
-            size[groups[k]] += v * v
-        keep = {g: ks for g, ks in active.items() if math.sqrt(size[g]) >= threshold * bn}
-        if len(keep) == len(active) or not keep:
-            active = keep
+        active.setdefault(groups[k], []).append(k)
+
+    def explained(members) -> float:
+        js = [where[k] for gr in members for k in active[gr]]
+        if not js:
+            return 0.0
+        sol = np.linalg.solve(G[np.ix_(js, js)] + ridge * np.eye(len(js)), g[js])
+        return float(g[js] @ sol)
+
+    while active:
+        total = explained(active)
+        contrib = {gr: total - explained([o for o in active if o != gr]) for gr in active}
+        weakest = min(contrib, key=contrib.get)
+        if contrib[weakest] >= threshold**2 * bb and len(active) <= max_groups:
             break
-        active = keep
-    if len(active) > max_groups:
-        cols = [k for g in active for k in active[g]]
-        xi = _ridge(A[:, cols], b, ridge)
-        size = {g: 0.0 for g in active}
-        for k, v in zip(cols, xi):
-            size[groups[k]] += v * v
-        top = sorted(active, key=lambda g: -size[g])[:max_groups]
-        active = {g: active[g] for g in top}
+        del active[weakest]
     return active
 
 

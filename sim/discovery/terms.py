@@ -274,3 +274,18 @@ class Term:
             return cls(str(d["port"]), kind.name, str(d["variable"]), values[0], p[0], p[1])
         except Valve2dError as exc:
             raise Valve2dError(f"{where}: {str(exc).removeprefix('discovered term: ')}") from None
+
+
+def native_basis(kind: str, u: float, p1: float = 0.0, p2: float = 0.0) -> tuple[float, float]:
+    """(basis, d basis/du) of a plugin kind as the C plugin evaluates it
+    (v2d_discrepancy_basis of valve_discrepancy.c), for tests and checks."""
+    import ctypes
+
+    from ..native import library
+
+    fn = library().v2d_discrepancy_basis
+    fn.restype = ctypes.c_double
+    fn.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.POINTER(ctypes.c_double)]
+    slope = ctypes.c_double()
+    value = fn(KINDS[kind].code, float(u), float(p1), float(p2), ctypes.byref(slope))
+    return value, slope.value
