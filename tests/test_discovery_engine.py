@@ -1,0 +1,97 @@
+"""`valve2d diagnose` with its discovery stage (docs/physics.md 12, docs/recordings.md 3):
+a play in the theta sensor, which no vocabulary effect expresses, ends `explained` with
+an entry labelled discovered (never a vocabulary effect), the report's section and the
+replayable model file; controls end without a discovered term."""
+import json
+
+import numpy as np
+import pytest
+from test_discovery_recovery import PLAN
+
+from valve2d import PAPER
+from valve2d.sim.cli import main as cli_main
+from valve2d.sim.diagnosis import diagnose
+from valve2d.sim.discovery import Term, load
+from valve2d.sim.discovery.campaigns import write_campaign
+from valve2d.sim.effects import VOCABULARY
+from valve2d.sim.recording import read_recording, write_recording
+
+
+@pytest.fixture(scope="module")
+def play_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("discovery_engine")
+    write_campaign(root / "play", [Term("sensor_theta", "play", "measured", 1.0, 1.5e-3)], plan=PLAN, seed=21)
+    out = root / "out"
+    out.mkdir()
+    return root, out
+
+
+def test_diagnose_discovers_a_sensor_play_end_to_end(play_run, capsys):
+    root, out = play_run
+    rc = cli_main(["diagnose", str(root / "play"), "--quick", "--no-progress", "--json", str(out / "d.json"),
+                   "--report", str(out / "d.md")])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "verdict: explained; discovered at the sensor_theta port" in printed
+    res = json.loads((out / "d.json").read_text())
+    assert res["verdict"] == "explained"
+    [entry] = res["explanation"]
+    assert entry["discovered"] is True and entry["label"] == "discovered"
+    assert "effect" not in entry and entry["port"] == "sensor_theta" and entry["shape"] == "play"
+    assert entry["params"]["width"] == pytest.approx(1.5e-3, rel=0.3)
+    lo, hi = entry["interval95"]["width"]
+    assert lo < entry["params"]["width"] < hi
+    assert {"nrmse_before", "nrmse_after", "heldout_nrmse_before", "heldout_nrmse_after",
+            "test_nrmse_before", "test_nrmse_after"} <= set(entry["fit"])
+    assert entry["fit"]["heldout_nrmse_after"] < 0.5 * entry["fit"]["heldout_nrmse_before"]
+    assert "play" in entry["words"] and "theta sensor" in entry["words"]
+    # what remains is where the theta sensor's play is an input: on the valve rig the recorded theta
+    # is inverted to first order in the term (docs/physics.md 12.3), not exactly
+    assert all(r["scope"].startswith("valve_") for r in res["remaining"]), res["remaining"]
+    d = res["discovery"]
+    assert d["found"] and d["splits"]["selection"] and not set(d["splits"]["test"]) & set(d["splits"]["selection"])
+    assert d["rollouts"] > 0 and res["timing"]["discovery_s"] > 0
+    # never passed off as a vocabulary effect, anywhere in the result
+    assert all(e.get("effect") in VOCABULARY for e in res["explanation"] if not e.get("discovered"))
+    text = (out / "d.md").read_text()
+    assert "## 4. Beyond the vocabulary: discovered terms" in text and "a play (backlash)" in text
+    model = load(out / "d_discovered.json")
+    assert [t.kind for t in model.terms] == ["play"] and model.terms[0].port == "sensor_theta"
+
+
+def test_discovered_model_replays_the_recording(play_run, tmp_path):
+    root, out = play_run
+    rec = root / "play" / "sine_a010_f040.csv"
+    sim = tmp_path / "replay.csv"
+    assert cli_main(["simulate", "--input", str(rec), "--discovered", str(out / "d_discovered.json"),
+                     "--out", str(sim)]) == 0
+    recorded, replayed = read_recording(rec), read_recording(sim)
+    theta = np.interp(recorded.t, replayed.t, replayed.theta)
+    resid = recorded.theta - theta
+    sigma = 0.003 * PAPER.full_stroke
+    assert np.sqrt(np.mean(resid[200:] ** 2)) < 1.5 * sigma      # the play is in the replay: noise is left
+
+
+def _with_nuisances(path, rng):
+    """An offset on theta and 50 Hz hum on x, added to every recording of a set."""
+    for csv in sorted(path.glob("*.csv")):
+        rec = read_recording(csv)
+        cols = {"t": rec.t, "theta": rec.theta + 0.004 * PAPER.full_stroke,
+                "x": rec.x + 0.003 * PAPER.screw_lead * PAPER.full_stroke * np.sin(
+                    2 * np.pi * 50.0 * rec.t + rng.uniform(0, 2 * np.pi))}
+        if rec.u is not None:
+            cols["u"] = rec.u
+        write_recording(csv, cols, rec.sidecar)
+
+
+def test_controls_end_without_a_discovered_term(tmp_path):
+    clean = tmp_path / "clean"
+    write_campaign(clean, (), plan=PLAN, seed=31, dt=12.5e-6, time_offset=20e-6)
+    res = diagnose(clean, quick=True, progress=False, discover=True).result
+    assert res["verdict"] == "no_mismatch" and res["discovery"]["found"] is False
+    nuisance = tmp_path / "nuisance"
+    write_campaign(nuisance, (), plan=PLAN, seed=32, dt=12.5e-6, time_offset=20e-6)
+    _with_nuisances(nuisance, np.random.default_rng(5))
+    res = diagnose(nuisance, quick=True, progress=False, discover=True).result
+    assert not any(e.get("discovered") for e in res["explanation"] + res.get("partial_explanation", []))
+    assert res["discovery"]["found"] is False or "candidate" in res["discovery"]
