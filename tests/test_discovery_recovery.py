@@ -10,7 +10,6 @@ split (fit / held-out, the held-out divided into selection and test).
 """
 import math
 
-import numpy as np
 import pytest
 
 from valve2d import PAPER, Sine, Step

@@ -13,8 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..campaign import (DEFAULT_NOISE_FRAC, DEFAULT_SAMPLE_RATE_HZ, PlannedRecording, campaign_plan, full_scale,
-                        resample)
+from ..campaign import DEFAULT_NOISE_FRAC, DEFAULT_SAMPLE_RATE_HZ, PlannedRecording, campaign_plan, full_scale, resample
 from ..parameters import PAPER
 from ..recording import write_recording
 from ..simulate import Run, simulate_batch
@@ -50,7 +49,7 @@ def write_campaign(out_dir, terms=(), *, params=PAPER, plan=None, effects=(), se
     results = simulate_batch(runs)
     scale = full_scale(params)
     sigma = {sig: noise_frac * scale[sig] for sig in scale}
-    for (name, command, duration, experiment), res in zip(items, results):
+    for (name, _command, _duration, experiment), res in zip(items, results):
         cols = resample(res, sample_rate_hz)
         out = {"t": cols["t"]}
         if experiment == "digital":

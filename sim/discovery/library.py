@@ -24,6 +24,7 @@ from .terms import Term
 
 PROBE_SHARE = 1e-3
 HARMONICS = (1, 2, 3, 4)                 # multiples of the electrical angle Z theta_r
+LOAD_HARMONICS = (2, 3)                  # of the load angle Z (theta_m - theta_r): the torque-angle curve's shape
 TANH_SCALES = (0.03, 0.3)                # of the variable's 90th percentile |u|
 WIDTHS = (0.15, 0.4, 0.7)                # dead zone / saturation half-widths, of the 90th percentile
 PLAY_WIDTHS = (0.002, 0.005, 0.012, 0.03)   # sensor play half-widths, of the signal's full scale
@@ -98,6 +99,8 @@ _STATIC = [
     ("slide_force", "signed_square", "x_dot"), ("slide_force", "linear", "theta"),
     ("chamber_flow", "abs", "error"), ("chamber_flow", "signed_square", "error"), ("chamber_flow", "cube", "error"),
     ("chamber_flow", "linear", "x_dot"), ("chamber_flow", "square", "pressure"),
+    ("chamber_flow", "square", "opening_a"), ("chamber_flow", "square", "opening_b"),
+    ("slide_force", "linear", "twist"),
     ("sensor_theta", "square", "measured"), ("sensor_theta", "cube", "measured"),
     ("sensor_x", "square", "measured"), ("sensor_x", "cube", "measured"),
 ]
@@ -157,9 +160,10 @@ def build_library(params, variables: dict[str, list[np.ndarray]], cutoff_hz: flo
         for k in WIDTHS:
             if u90 > 0:
                 add(port, kind, var, k * u90, inner_scale=u90)
-    for k in HARMONICS:   # sin and cos of k Z theta_r: one group (amplitude and phase)
-        for phase in (0.0, 0.5 * math.pi):
-            add("rotor_torque", "sine", "electrical_angle", float(k), phase, group=f"rotor_torque:harmonic:{k}")
+    for var, multiples in (("electrical_angle", HARMONICS), ("load_angle", LOAD_HARMONICS)):
+        for k in multiples:   # sin and cos of k u: one group (amplitude and phase)
+            for phase in (0.0, 0.5 * math.pi):
+                add("rotor_torque", "sine", var, float(k), phase, group=f"rotor_torque:harmonic:{var}:{k}")
     for sig in ("theta", "x"):
         for k in PLAY_WIDTHS:
             add(f"sensor_{sig}", "play", "measured", k * fs[sig], inner_scale=fs[sig])

@@ -25,7 +25,6 @@ differentiated data) is what this design avoids; STLSQ itself is a dozen lines.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

@@ -32,7 +32,7 @@ class DiscoverySpec(Spec):
     phases: tuple = ()           # ((index in all_terms(), recording index, phase [rad]), ...)
 
     @classmethod
-    def of(cls, spec: Spec) -> "DiscoverySpec":
+    def of(cls, spec: Spec) -> DiscoverySpec:
         if isinstance(spec, DiscoverySpec):
             return spec
         return cls(**{f.name: getattr(spec, f.name) for f in fields(Spec)})
@@ -43,7 +43,7 @@ class DiscoverySpec(Spec):
             key = key + (tuple(t.row() for t in self.terms), self.phases)
         return key
 
-    def with_terms(self, terms, phases=()) -> "DiscoverySpec":
+    def with_terms(self, terms, phases=()) -> DiscoverySpec:
         """This spec with `terms` added after its own (plugin and sensor ones kept apart,
         all_terms() = plugin terms, then sensor terms); `phases` index all_terms() of
         the result."""
@@ -64,7 +64,7 @@ class DiscoverySpec(Spec):
         """The vocabulary model under the terms."""
         return Spec(**{f.name: getattr(self, f.name) for f in fields(Spec)})
 
-    def with_term_value(self, index: int, name: str, value: float) -> "DiscoverySpec":
+    def with_term_value(self, index: int, name: str, value: float) -> DiscoverySpec:
         """all_terms()[index] with its field `name` set to `value`."""
         n = len(self.terms)
         if index < n:
@@ -75,7 +75,7 @@ class DiscoverySpec(Spec):
         sensor[index - n] = sensor[index - n].with_values(**{name: float(value)})
         return replace(self, sensor_terms=tuple(sensor))
 
-    def with_phases(self, phases) -> "DiscoverySpec":
+    def with_phases(self, phases) -> DiscoverySpec:
         return replace(self, phases=tuple(phases))
 
     def _own_phases(self, i: int, offset: int, terms: tuple) -> tuple:
@@ -99,7 +99,7 @@ class DiscoveryReplayer(Replayer):
     """The diagnosis's Replayer with discovered terms in its runs and measurements."""
 
     @classmethod
-    def wrap(cls, replayer: Replayer) -> "DiscoveryReplayer":
+    def wrap(cls, replayer: Replayer) -> DiscoveryReplayer:
         """A replayer of the same recordings sharing `replayer`'s cache of traces."""
         if isinstance(replayer, DiscoveryReplayer):
             return replayer

@@ -160,7 +160,8 @@ class Term:
                 raise Valve2dError(f"discovered term {self.port}/{self.kind}: {name} = {v!r} is not a finite number")
         if port.in_plugin and (kind.code is None or var.code is None):
             raise Valve2dError(f"discovered term: kind '{self.kind}' of variable '{self.variable}' cannot act at "
-                               f"the {self.port} port (sensor dynamics and the measured signal belong to a sensor port)")
+                               f"the {self.port} port (sensor dynamics and the measured signal belong to a "
+                               f"sensor port)")
         if not port.in_plugin and self.variable not in ("measured", "time"):
             raise Valve2dError(f"discovered term: a sensor port ({self.port}) takes the measured signal "
                                f"(variable 'measured') or time, not '{self.variable}'")
@@ -187,7 +188,7 @@ class Term:
         """The term's shape, without its coefficient (library bookkeeping)."""
         return (self.port, self.kind, self.variable, self.p1, self.p2)
 
-    def with_values(self, **changes) -> "Term":
+    def with_values(self, **changes) -> Term:
         return replace(self, **changes)
 
     @property
@@ -245,7 +246,7 @@ class Term:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict, where: str = "discovered term") -> "Term":
+    def from_dict(cls, d: dict, where: str = "discovered term") -> Term:
         if not isinstance(d, dict):
             raise Valve2dError(f"{where}: expected an object with port, kind, variable, coefficient")
         for key in ("port", "kind", "variable", "coefficient"):

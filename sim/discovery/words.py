@@ -16,6 +16,11 @@ import numpy as np
 from .library import port_scales
 from .terms import KINDS, PORTS, VARIABLES, Term
 
+# issue 8's names of the ports ("a torque on the rotor, a torque on the spool rotation, a force on
+# the slide, a flow into the chamber, a term in the coupling, the map from a true to a measured signal")
+PORT_FAMILY = {"rotor_torque": "rotor", "spool_torque": "spool_rotation", "slide_force": "slide",
+               "chamber_flow": "chamber_flow", "coupling_torque": "coupling", "sensor_theta": "sensor",
+               "sensor_x": "sensor"}
 SIGN_LIKE = 0.1           # a tanh whose scale is below this share of |u|'s 90th percentile reads as sign(u)
 _PREFIX = [(1e-9, "n"), (1e-6, "u"), (1e-3, "m"), (1.0, ""), (1e3, "k"), (1e6, "M")]
 
@@ -78,11 +83,12 @@ def term_words(term: Term, u90: float, params, merged_amplitude: float | None = 
     scale = port_scales(params)[term.port]
     kind = term.kind
     sym = var.symbol if term.variable != "measured" else port.signal
-    if kind == "sine" and term.variable == "electrical_angle":
+    if kind == "sine" and term.variable != "time":
         A = merged_amplitude if merged_amplitude is not None else abs(term.coefficient)
         k = term.p1
-        return (f"{port.words} periodic in the rotor's electrical angle, {k:g} period(s) per tooth pitch "
-                f"({k * params.Z:g} per turn): amplitude about {eng(A, port.unit)} "
+        per = (f"{k:g} period(s) per tooth pitch ({k * params.Z:g} per turn)" if term.variable == "electrical_angle"
+               else f"{k:g} period(s) per 2 pi of {sym}")
+        return (f"{port.words} periodic in {var.words} {sym}, {per}: amplitude about {eng(A, port.unit)} "
                 f"({100 * A / scale:.2g} % of the port's scale), phase {math.degrees(term.p2):.0f} deg")
     if kind == "sine" and term.variable == "time":
         A = merged_amplitude if merged_amplitude is not None else abs(term.coefficient)
@@ -129,6 +135,14 @@ def term_words(term: Term, u90: float, params, merged_amplitude: float | None = 
 
 
 # ------------------------------------------------------------------ JSON
+def _amplitude_interval(a, b, intervals) -> dict:
+    """95 % interval of A = hypot(a, b) from those of a and b (the delta method)."""
+    sd = [(iv[1] - iv[0]) / 3.92 if all(map(math.isfinite, iv)) else math.inf for iv in intervals]
+    A = math.hypot(a, b)
+    s_a = math.hypot(a * sd[0], b * sd[1]) / A if A > 0 else math.inf
+    return {"amplitude": [A - 1.96 * s_a, A + 1.96 * s_a]}
+
+
 def _merge_pairs(result):
     """The discovered terms with each harmonic's sine and cosine merged into one term
     (amplitude, phase), and the knob indices behind each."""
@@ -136,8 +150,8 @@ def _merge_pairs(result):
     first = len(result.base.all_terms())
     terms = list(result.terms)
     knobs = {}
-    for n, (h, v, iv, st, ok) in enumerate(zip(fit.hypotheses, fit.values, fit.interval95,
-                                               fit.interval95_statistical, fit.identifiable)):
+    for h, v, iv, st, ok in zip(fit.hypotheses, fit.values, fit.interval95, fit.interval95_statistical,
+                                fit.identifiable):
         knobs.setdefault(h.index - first, []).append((h, v, iv, st, ok))
     out, used = [], set()
     for j, t in enumerate(terms):
@@ -152,16 +166,13 @@ def _merge_pairs(result):
                 a, b = t.coefficient, terms[mate].coefficient     # a sin(u) + b cos(u) = A sin(u + phi)
                 A = math.hypot(a, b)
                 phi = math.atan2(b, a)
-                sd = []
-                for k in (j, mate):
-                    (h, v, iv, st, ok), *_ = knobs[k]
-                    sd.append((iv[1] - iv[0]) / 3.92 if all(map(math.isfinite, iv)) else math.inf)
-                sA = math.hypot(a * sd[0], b * sd[1]) / A if A > 0 else math.inf
+                pair = (knobs[j][0], knobs[mate][0])
                 merged = t.with_values(coefficient=A, p2=phi)
                 out.append((merged, {"amplitude": A, "phase": phi, "multiple": t.p1},
-                            {"amplitude": [A - 1.96 * sA, A + 1.96 * sA]}, all(x[0][4] for x in (knobs[j], knobs[mate]))))
+                            _amplitude_interval(a, b, [k[2] for k in pair]),
+                            _amplitude_interval(a, b, [k[3] for k in pair]), all(k[4] for k in pair)))
                 continue
-        params, interval = {}, {}
+        params, interval, stat = {}, {}, {}
         ok = True
         for h, v, iv, st, ident in knobs.get(j, []):
             name = "coefficient" if h.field_name == "coefficient" else KINDS[t.kind].inner[0]
@@ -169,13 +180,14 @@ def _merge_pairs(result):
                 name = "amplitude"
             params[name] = v
             interval[name] = list(iv)
+            stat[name] = list(st)
             ok = ok and ident
         for name, value in zip(KINDS[t.kind].inner, (t.p1, t.p2)):
             if name not in params and not (t.kind == "sine" and t.variable == "time" and name == "phase"):
                 params[name] = value
         if t.kind == "sine" and t.variable == "time":
             params = {"amplitude": params.get("amplitude", t.coefficient), "frequency_hz": t.p1 / (2 * math.pi)}
-        out.append((t, params, interval, ok))
+        out.append((t, params, interval, stat, ok))
     return out
 
 
@@ -220,7 +232,7 @@ def entries(result) -> list[dict]:
     evidence = _evidence(result)
     resembles = result.resembles
     chosen = result.chosen
-    for term, params, interval, ok in _merge_pairs(result):
+    for term, params, interval, stat, ok in _merge_pairs(result):
         u90 = result.sizes.get(term.variable, 0.0)
         extra = {}
         if term.variable == "time" and chosen.periodic:
@@ -234,6 +246,7 @@ def entries(result) -> list[dict]:
         out.append({
             "discovered": True,
             "port": term.port,
+            "port_family": PORT_FAMILY[term.port],
             "shape": shape_of(term, u90),
             "term": term.expression(),
             "variable": term.variable,
@@ -241,7 +254,7 @@ def entries(result) -> list[dict]:
             "words": words,
             "params": {k: _r(v) for k, v in params.items()},
             "interval95": {k: [_r(v[0]), _r(v[1])] for k, v in interval.items()},
-            "interval95_statistical": {k: [_r(v[0]), _r(v[1])] for k, v in interval.items()},
+            "interval95_statistical": {k: [_r(v[0]), _r(v[1])] for k, v in stat.items()},
             "identifiable": {k: bool(ok) for k in params},
             "units": _units(term, params),
             "evidence": evidence,
@@ -315,7 +328,7 @@ def model_file(result) -> dict:
     from .model_file import FORMAT
 
     terms = []
-    for term, params, interval, _ok in _merge_pairs(result):
+    for term, params, interval, _stat, _ok in _merge_pairs(result):
         d = term.to_dict()
         d["interval95"] = {k: [_r(v[0]), _r(v[1])] for k, v in interval.items()}
         d["words"] = term_words(term, result.sizes.get(term.variable, 0.0), result.base.params,
