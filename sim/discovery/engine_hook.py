@@ -1,8 +1,9 @@
 """How the diagnosis calls the discovery stage (one call from diagnosis/engine.py).
 
 The base is the nominal model and, when the vocabulary stage chose effects (a
-claim or a partial explanation), also its final model; the better by the
-penalised held-out score is kept. Today's engine has a fit /
+claim or a partial explanation) and the discovery on the nominal model leaves a
+mismatch, also the vocabulary's final model; the better by the penalised
+held-out score is kept, and an accepted vocabulary explanation competes with it. Today's engine has a fit /
 held-out split; the held-out recordings are divided into a selection split
 (they choose between discovered candidates) and a test split (they only
 report), alternately down the base model's residual energy so that both are
@@ -57,6 +58,15 @@ def _vocabulary_parameters(result) -> list:
     return out
 
 
+def _selection_score(replayer, targets, spec, splits) -> float:
+    """A model's score on the selection split, at the time shift fitted on the fit split."""
+    from ..diagnosis.fit import Context, evaluate_values
+
+    ctx = Context(replayer, targets)
+    fit_ev = evaluate_values(ctx, spec, [], [[]], splits.fit, DEFAULT_TIMESTEP_S)[0]
+    return evaluate_values(ctx, spec, [], [[]], splits.selection, DEFAULT_TIMESTEP_S, shift=fit_ev.shift)[0].score
+
+
 def _penalised(disc, n_vocabulary) -> float:
     """Held-out (selection) score of a discovery's final model, plus the complexity
     penalty of all its fitted parameters (vocabulary ones included)."""
@@ -78,11 +88,16 @@ def run_discovery(result, replayer, targets, nominal, final, final_preds, final_
     rejected = {r["hypothesis"]: r["why"] for r in result.get("rejected", [])}
     budget = Budget(refits=3, nfev=8) if quick else Budget()
     splits = Splits(list(fit_idx), selection, test)
-    bases = [(nominal, 0)]
-    if final != nominal:
-        bases.append((final, len(_vocabulary_parameters(result))))
-    runs = [(discover(replayer, targets, b, splits, vocabulary=hyps, rejected=rejected, budget=budget,
-                      progress=progress), n) for b, n in bases]
+    n_vocabulary = len(_vocabulary_parameters(result))
+
+    def run(base):
+        return discover(replayer, targets, base, splits, vocabulary=hyps, rejected=rejected, budget=budget,
+                        progress=progress)
+
+    runs = [(run(nominal), 0)]
+    # on the vocabulary's model too, unless the nominal one's discovery already leaves nothing
+    if final != nominal and (not runs[0][0].found or runs[0][0].remaining):
+        runs.append((run(final), n_vocabulary))
     disc, n_base = min(runs, key=lambda rn: _penalised(*rn))
     for rn, _ in runs:      # the engine's rollout count includes the discovery's
         replayer.rollouts += rn.rollouts
@@ -96,8 +111,9 @@ def run_discovery(result, replayer, targets, nominal, final, final_preds, final_
                                   for rn, n in runs]
     if disc.found and result["verdict"] == "explained" and final != nominal:
         # the vocabulary's accepted explanation competes on the same held-out recordings
-        own = next(rn for rn, _ in runs if rn.base.base() == final)
-        vocabulary_score = own.evaluations["base"]["selection"].score + PENALTY_PER_PARAMETER * bases[1][1]
+        own = next((rn for rn, _ in runs if rn.base.base() == final), None)
+        vocabulary_score = (own.evaluations["base"]["selection"].score if own is not None else
+                            _selection_score(replayer, targets, final, splits)) + PENALTY_PER_PARAMETER * n_vocabulary
         if vocabulary_score <= _penalised(disc, n_base):
             summary["candidate"] = disc.entries()
             summary["note"] = (f"a discovered model is not better than the vocabulary's accepted explanation "
