@@ -9,10 +9,11 @@ campaign is diagnosed as `valve2d diagnose` does; the figure shows the recording
 residual before (nominal model) and after (with the discovered term), the term against
 the concealed truth, and the held-out and test NRMSE per recording.
 
-    python benchmarks/discovery_example.py [--out DIR]
+    python benchmarks/discovery_example.py [--out DIR] [--campaign DIR]
 
 Writes DIR/discovery_example.png, DIR/discovery_example.md (the numbers) and the
-diagnosis's JSON, report and model file (default DIR: benchmarks/results/discovery_example).
+diagnosis's JSON, report and model file (default DIR: benchmarks/results/discovery_example;
+the recordings go to a temporary directory unless --campaign DIR).
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ import argparse
 import json
 import math
 import shutil
+import tempfile
 import time
 from pathlib import Path
 
@@ -110,9 +112,10 @@ def figure(outcome, entry, path: Path) -> None:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(HERE / "results" / "discovery_example"))
+    ap.add_argument("--campaign", default=None, help="where the recordings go (default: a temporary directory)")
     args = ap.parse_args()
     out = Path(args.out)
-    campaign = out / "campaign"
+    campaign = Path(args.campaign) if args.campaign else Path(tempfile.mkdtemp(prefix="discovery_example_"))
     if campaign.exists():
         shutil.rmtree(campaign)
     out.mkdir(parents=True, exist_ok=True)

@@ -30,7 +30,6 @@ import math
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from ..diagnosis.fit import evaluate_values, fit
 from ..diagnosis.replay import SCREEN_TIMESTEP_S
 from .library import periodic_candidates
 from .regression import sensitivity_columns
@@ -210,7 +209,7 @@ def phase_spec(base, term, fitted, first):
     return base.with_terms([term], phases=phases)
 
 
-def judge_lines(ctx, base, params, lines, ports, ev_base, splits, dt, budget, new_judged, judge) -> list:
+def judge_lines(ctx, base, params, lines, ports, ev_base, splits, dt, budget, new_judged) -> list:
     """Periodic candidates at each line and port, refitted and judged (stage.Judged)."""
     out = []
     if not lines:
@@ -250,22 +249,10 @@ def judge_lines(ctx, base, params, lines, ports, ev_base, splits, dt, budget, ne
                       "consistency": float(np.std(amps) / np.mean(amps)) if np.mean(amps) > 0 else math.inf}
         start = phase_spec(base, term, fitted, first)
         j.direction = _direction(cols, (k, k + 1), {i: v for i, v in fitted.items() if i in cols.indices})
-        from .stage import TermKnob, coefficient_knob
+        from .stage import TermKnob, coefficient_knob, refit_and_judge
 
         knob = TermKnob(first, "coefficient", coefficient_knob(first, term), f"{term.port}:periodic:c")
-        try:
-            res = fit(ctx, start, [knob], [[amplitude]], splits.fit, dt, max_nfev=budget.nfev)
-        except FloatingPointError:
-            j.why = "the refit could not simulate the candidate"
-            out.append(j)
-            continue
-        j.fit, j.spec, j.fit_score = res, res.spec, res.score
-        if splits.selection:
-            j.selection_eval = evaluate_values(ctx, res.spec, [], [[]], splits.selection, dt,
-                                               shift=res.evaluation.shift)[0]
-            j.selection_score = j.selection_eval.score
-        judge(j, ev_base)
-        out.append(j)
+        out.append(refit_and_judge(ctx, start, [knob], [amplitude], j, ev_base, splits, dt, budget))
     return out
 
 

@@ -217,8 +217,7 @@ def discover(replayer, targets, base_spec, splits: Splits, *, vocabulary=(), rej
         judged += _pruned(ctx, base, library, judged, cols, ev_base, splits, dt, budget)
     lines = periodic.find_lines(targets, ev_base["fit"], fit_idx)
     judged += periodic.judge_lines(ctx, base, p, lines, searched, ev_base, splits, dt, budget,
-                                   lambda groups, port, share, n: Judged(groups, port, share, n, _score(ev_base)),
-                                   judge)
+                                   lambda groups, port, share, n: Judged(groups, port, share, n, _score(ev_base)))
     judged.sort(key=lambda j: j.penalised)
     accepted = [j for j in judged if j.accepted]
     chosen = accepted[0] if accepted else None
@@ -467,6 +466,12 @@ def _refit_and_judge(ctx, base, library, model, cols, ev_base, splits, dt, budge
     start = base.with_terms(terms)
     knobs = _knobs(start, j.first, library, model)
     values0 = [getattr(start.all_terms()[k.index], k.field_name) for k in knobs]
+    return refit_and_judge(ctx, start, knobs, values0, j, ev_base, splits, dt, budget)
+
+
+def refit_and_judge(ctx, start, knobs, values0, j: Judged, ev_base, splits, dt, budget) -> Judged:
+    """Least squares of `knobs` from `values0` in rollouts on the fit split (diagnosis.fit,
+    with its intervals), the result evaluated on the selection split and judged."""
     try:
         res = fit(ctx, start, knobs, [values0], splits.fit, dt, max_nfev=budget.nfev)
     except FloatingPointError:

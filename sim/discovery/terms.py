@@ -91,45 +91,30 @@ class Kind:
     inner: tuple            # names of the inner parameters p1, p2
     equation: str           # in u
     shape: str              # shape family reported (docs/physics.md 12.2)
+    template: str           # the expression, {u} the variable's symbol, {p1} its inner parameter
+    fn: object = None       # numpy basis (u, p1, p2) -> b, the law of v2d_discrepancy_basis
 
     def basis(self, u: np.ndarray, p1: float = 0.0, p2: float = 0.0) -> np.ndarray:
         """Static basis in numpy (the same law as v2d_discrepancy_basis)."""
-        u = np.asarray(u, dtype=float)
-        n = self.name
-        if n == "linear":
-            return u
-        if n == "abs":
-            return np.abs(u)
-        if n == "square":
-            return u * u
-        if n == "signed_square":
-            return u * np.abs(u)
-        if n == "cube":
-            return u**3
-        if n == "tanh":
-            return np.tanh(u / p1) if p1 > 0 else np.sign(u)
-        if n == "deadzone":
-            return u - _sat(u, p1)
-        if n == "saturation":
-            return _sat(u, p1)
-        if n == "sine":
-            return np.sin(p1 * u + p2)
-        raise Valve2dError(f"kind '{n}' has no static basis (a sensor dynamic)")
+        if self.fn is None:
+            raise Valve2dError(f"kind '{self.name}' has no static basis (a sensor dynamic)")
+        return self.fn(np.asarray(u, dtype=float), p1, p2)
 
 
 KINDS: dict[str, Kind] = {k.name: k for k in [
-    Kind("linear", 0, (), "u", "linear"),
-    Kind("abs", 1, (), "|u|", "abs"),
-    Kind("square", 2, (), "u^2", "square"),
-    Kind("signed_square", 3, (), "u*|u|", "signed_square"),
-    Kind("cube", 4, (), "u^3", "cubic"),
-    Kind("tanh", 5, ("scale",), "tanh(u/s)", "tanh"),
-    Kind("deadzone", 6, ("width",), "u - clip(u, -a, a)", "dead_zone"),
-    Kind("saturation", 7, ("width",), "clip(u, -a, a)", "saturation"),
-    Kind("sine", 8, ("rate", "phase"), "sin(k*u + phi)", "periodic"),
+    Kind("linear", 0, (), "u", "linear", "{u}", lambda u, a, b: u),
+    Kind("abs", 1, (), "|u|", "abs", "|{u}|", lambda u, a, b: np.abs(u)),
+    Kind("square", 2, (), "u^2", "square", "{u}^2", lambda u, a, b: u * u),
+    Kind("signed_square", 3, (), "u*|u|", "signed_square", "{u}*|{u}|", lambda u, a, b: u * np.abs(u)),
+    Kind("cube", 4, (), "u^3", "cubic", "{u}^3", lambda u, a, b: u**3),
+    Kind("tanh", 5, ("scale",), "tanh(u/s)", "tanh", "tanh({u}/{p1})",
+         lambda u, a, b: np.tanh(u / a) if a > 0 else np.sign(u)),
+    Kind("deadzone", 6, ("width",), "u - clip(u, -a, a)", "dead_zone", "dz({u}, {p1})", lambda u, a, b: u - _sat(u, a)),
+    Kind("saturation", 7, ("width",), "clip(u, -a, a)", "saturation", "clip({u}, +-{p1})", lambda u, a, b: _sat(u, a)),
+    Kind("sine", 8, ("rate", "phase"), "sin(k*u + phi)", "periodic", "", lambda u, a, b: np.sin(a * u + b)),
     # sensor dynamics (the measured signal y as input; sensor.py)
-    Kind("lowpass", None, ("corner_hz",), "lowpass_f(y) - y", "lowpass"),
-    Kind("play", None, ("width",), "play_b(y) - y", "play"),
+    Kind("lowpass", None, ("corner_hz",), "lowpass_f(y) - y", "lowpass", "(lowpass_{p1} Hz({u}) - {u})"),
+    Kind("play", None, ("width",), "play_b(y) - y", "play", "(play_{p1}({u}) - {u})"),
 ]}
 
 
@@ -203,40 +188,20 @@ class Term:
     def expression(self) -> str:
         """The basis in the valve's symbols, e.g. 'tanh(theta'/0.01)', 'sin(2*Z*theta_r + 0.3)'."""
         u = VARIABLES[self.variable].symbol
-        k = self.kind
-        if k == "linear":
-            return u
-        if k == "abs":
-            return f"|{u}|"
-        if k == "square":
-            return f"{u}^2"
-        if k == "signed_square":
-            return f"{u}*|{u}|"
-        if k == "cube":
-            return f"{u}^3"
-        if k == "tanh":
-            return f"tanh({u}/{self.p1:.3g})"
-        if k == "deadzone":
-            return f"dz({u}, {self.p1:.3g})"
-        if k == "saturation":
-            return f"clip({u}, +-{self.p1:.3g})"
-        if k == "sine":
-            if self.variable == "electrical_angle":
-                arg = f"{self.p1:g}*Z*theta_r"
-            elif self.variable == "time":
-                arg = f"2*pi*{self.p1 / (2 * math.pi):.4g} Hz*t"
-            else:
-                arg = f"{self.p1:.4g}*{u}"
-            if not self.p2:
-                return f"sin({arg})"
-            if abs(self.p2 - 0.5 * math.pi) < 1e-12:
-                return f"cos({arg})"
-            return f"sin({arg} {'-' if self.p2 < 0 else '+'} {abs(self.p2):.3g})"
-        if k == "lowpass":
-            return f"(lowpass_{self.p1:.4g} Hz({u}) - {u})"
-        if k == "play":
-            return f"(play_{self.p1:.3g}({u}) - {u})"
-        return f"{k}({u})"
+        if self.kind != "sine":
+            return KINDS[self.kind].template.format(u=u, p1=f"{self.p1:.3g}" if self.kind != "lowpass"
+                                                    else f"{self.p1:.4g}")
+        if self.variable == "electrical_angle":
+            arg = f"{self.p1:g}*Z*theta_r"
+        elif self.variable == "time":
+            arg = f"2*pi*{self.p1 / (2 * math.pi):.4g} Hz*t"
+        else:
+            arg = f"{self.p1:.4g}*{u}"
+        if not self.p2:
+            return f"sin({arg})"
+        if abs(self.p2 - 0.5 * math.pi) < 1e-12:
+            return f"cos({arg})"
+        return f"sin({arg} {'-' if self.p2 < 0 else '+'} {abs(self.p2):.3g})"
 
     def to_dict(self) -> dict:
         kind = KINDS[self.kind]
