@@ -11,9 +11,10 @@ the concealed truth, and the held-out and test NRMSE per recording.
 
     python benchmarks/discovery_example.py [--out DIR] [--campaign DIR]
 
-Writes DIR/discovery_example.png, DIR/discovery_example.md (the numbers) and the
-diagnosis's JSON, report and model file (default DIR: benchmarks/results/discovery_example;
-the recordings go to a temporary directory unless --campaign DIR).
+Writes DIR/discovery_example.png, DIR/discovery_example.md (the numbers) and
+DIR/discovered_model.json (default DIR: benchmarks/results/discovery_example); the
+recordings go to a temporary directory unless --campaign DIR, the diagnosis's report
+and JSON beside them.
 """
 from __future__ import annotations
 
@@ -124,8 +125,11 @@ def main():
     outcome = diagnose(campaign, progress=False)
     wall = time.perf_counter() - t0
     res = outcome.result
-    write_discovery(outcome, out / "diagnosis.md", str(campaign), write_report)
-    write_json(res, out / "diagnosis.json")
+    report = campaign.parent / f"{campaign.name}_diagnosis" / "diagnosis.md"
+    report.parent.mkdir(parents=True, exist_ok=True)
+    write_discovery(outcome, report, str(campaign), write_report)
+    write_json(res, report.with_suffix(".json"))
+    shutil.copy(report.with_name("diagnosis_discovered.json"), out / "discovered_model.json")
     entries = [e for e in res["explanation"] if e.get("discovered")]
     if not entries:
         raise SystemExit(f"nothing discovered: {res['verdict']}: {res['discovery'].get('note')}")

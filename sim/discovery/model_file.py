@@ -86,6 +86,9 @@ def save(model: dict, path) -> Path:
         with os.fdopen(fd, "w") as f:
             json.dump(model, f, indent=2)
             f.write("\n")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)        # mkstemp's 0600 is not what a user's file should be
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
