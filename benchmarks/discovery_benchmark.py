@@ -82,6 +82,7 @@ def run_case(name, root: Path, quick: bool) -> dict:
         "heldout": (e["fit"]["heldout_nrmse_before"], e["fit"]["heldout_nrmse_after"]) if e else None,
         "test": (e["fit"]["test_nrmse_before"], e["fit"]["test_nrmse_after"]) if e else None,
         "ran": "ports" in disc, "discovery_s": res["timing"].get("discovery_s", 0.0),
+        "discovery_cpu_s": disc.get("cpu_s", 0.0),
         "discovery_rollouts": disc.get("rollouts", 0), "wall_s": wall, "cpu_s": cpu,
         "rollouts": res["timing"]["rollouts"],
     }
@@ -97,7 +98,7 @@ def table(rows, quick, ncpu) -> str:
          "14-recording campaigns (sim/campaign.py plan, 20 kHz, 0.3 % noise). Wall times depend on the "
          "machine's load; CPU seconds include MuJoCo's rollout threads.", "",
          "| case | truth | verdict | discovered port / shape | right port / shape | held-out NRMSE | test NRMSE | "
-         "stage wall [s] | stage rollouts | diagnosis wall / CPU [s] |",
+         "stage wall / CPU [s] | stage rollouts | diagnosis wall / CPU [s] |",
          "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         right = "-" if r["true_port"] is None else (
@@ -107,7 +108,7 @@ def table(rows, quick, ncpu) -> str:
         if r["true_port"] is None:
             right = "clean" if not r["port"] else "FALSE CLAIM"
         L.append(f"| {r['case']} | {r['truth']} | {r['verdict']} | {got} | {right} | {_pct(r['heldout'])} | "
-                 f"{_pct(r['test'])} | {r['discovery_s']:.1f} | {r['discovery_rollouts']} | "
+                 f"{_pct(r['test'])} | {r['discovery_s']:.1f} / {r['discovery_cpu_s']:.1f} | {r['discovery_rollouts']} | "
                  f"{r['wall_s']:.0f} / {r['cpu_s']:.0f} |")
     oov = [r for r in rows if r["true_port"]]
     L += ["", f"Right port: {sum(r['port'] == r['true_port'] for r in oov)}/{len(oov)}; right port and shape: "
@@ -115,7 +116,8 @@ def table(rows, quick, ncpu) -> str:
           f"held-out improved: {sum(bool(r['heldout']) and r['heldout'][1] < r['heldout'][0] for r in oov)}/{len(oov)};"
           f" false claims on the control: {sum(bool(r['port']) for r in rows if not r['true_port'])}.",
           f"Stage wall time: max {max(r['discovery_s'] for r in rows):.1f} s, mean "
-          f"{sum(r['discovery_s'] for r in rows) / len(rows):.1f} s (goal: at most 120 s).", ""]
+          f"{sum(r['discovery_s'] for r in rows) / len(rows):.1f} s; stage CPU time: max "
+          f"{max(r['discovery_cpu_s'] for r in rows):.1f} s (goal: at most 120 s of wall time on 2 cores).", ""]
     for r in rows:
         L.append(f"- {r['case']}: {r['words']}" + (f" (vocabulary: {', '.join(r['vocabulary'])})"
                                                    if r["vocabulary"] else ""))

@@ -58,6 +58,14 @@ def _vocabulary_parameters(result) -> list:
     return out
 
 
+def _cpu_s() -> float:
+    """CPU seconds of the process, MuJoCo's rollout threads included."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
 def _selection_score(replayer, targets, spec, splits) -> float:
     """A model's score on the selection split, at the time shift fitted on the fit split."""
     from ..diagnosis.fit import Context, evaluate_values
@@ -84,6 +92,7 @@ def run_discovery(result, replayer, targets, nominal, final, final_preds, final_
     folded into `result`. Returns the (possibly new) final model, predictions and evaluation."""
     from ..diagnosis.engine import mismatch_findings
 
+    cpu0 = _cpu_s()
     selection, test = split_heldout(final_eval, held_idx, [tg.info.experiment for tg in targets])
     rejected = {r["hypothesis"]: r["why"] for r in result.get("rejected", [])}
     budget = Budget(refits=3, nfev=8) if quick else Budget()
@@ -103,6 +112,7 @@ def run_discovery(result, replayer, targets, nominal, final, final_preds, final_
         replayer.rollouts += rn.rollouts
         replayer.steps += rn.steps
     summary = disc.summary()
+    summary["cpu_s"] = round(_cpu_s() - cpu0, 2)
     summary["base"] = ("the nominal model" if disc.base.base() == nominal else
                        "the vocabulary stage's model (" + ", ".join(_vocabulary_parameters(result)) + ")")
     if len(runs) > 1:
