@@ -108,7 +108,8 @@ def table(rows, quick, ncpu) -> str:
         if r["true_port"] is None:
             right = "clean" if not r["port"] else "FALSE CLAIM"
         L.append(f"| {r['case']} | {r['truth']} | {r['verdict']} | {got} | {right} | {_pct(r['heldout'])} | "
-                 f"{_pct(r['test'])} | {r['discovery_s']:.1f} / {r['discovery_cpu_s']:.1f} | {r['discovery_rollouts']} | "
+                 f"{_pct(r['test'])} | {r['discovery_s']:.1f} / {r['discovery_cpu_s']:.1f} | "
+                 f"{r['discovery_rollouts']} | "
                  f"{r['wall_s']:.0f} / {r['cpu_s']:.0f} |")
     oov = [r for r in rows if r["true_port"]]
     L += ["", f"Right port: {sum(r['port'] == r['true_port'] for r in oov)}/{len(oov)}; right port and shape: "
