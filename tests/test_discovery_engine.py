@@ -1,11 +1,13 @@
 """`valve2d diagnose` with its discovery stage (docs/physics.md 12, docs/recordings.md 3):
 a play in the theta sensor, which no vocabulary effect expresses, ends `explained` with
 an entry labelled discovered (never a vocabulary effect), the report's section and the
-replayable model file; controls end without a discovered term."""
+replayable model file; controls (model-form differences; an offset, hum and coloured
+noise) end without a discovered term."""
 import json
 
 import numpy as np
 import pytest
+from scipy.signal import lfilter
 from test_discovery_recovery import PLAN
 
 from valve2d import PAPER
@@ -72,13 +74,22 @@ def test_discovered_model_replays_the_recording(play_run, tmp_path):
     assert np.sqrt(np.mean(resid[200:] ** 2)) < 1.5 * sigma      # the play is in the replay: noise is left
 
 
+def _coloured(rng, n, scale):
+    """Low-passed (AR(1), pole 0.95: a corner near 160 Hz at 20 kHz) noise of RMS `scale`."""
+    c = lfilter([1.0], [1.0, -0.95], rng.normal(size=n))
+    return scale * c / np.std(c)
+
+
 def _with_nuisances(path, rng):
-    """An offset on theta and 50 Hz hum on x, added to every recording of a set."""
+    """An offset on theta, 50 Hz hum on x and coloured noise on both, added to every
+    recording of a set."""
+    fs_theta, fs_x = PAPER.full_stroke, PAPER.screw_lead * PAPER.full_stroke
     for csv in sorted(path.glob("*.csv")):
         rec = read_recording(csv)
-        cols = {"t": rec.t, "theta": rec.theta + 0.004 * PAPER.full_stroke,
-                "x": rec.x + 0.003 * PAPER.screw_lead * PAPER.full_stroke * np.sin(
-                    2 * np.pi * 50.0 * rec.t + rng.uniform(0, 2 * np.pi))}
+        n = len(rec.t)
+        cols = {"t": rec.t, "theta": rec.theta + 0.004 * fs_theta + _coloured(rng, n, 0.002 * fs_theta),
+                "x": rec.x + 0.003 * fs_x * np.sin(2 * np.pi * 50.0 * rec.t + rng.uniform(0, 2 * np.pi))
+                + _coloured(rng, n, 0.002 * fs_x)}
         if rec.u is not None:
             cols["u"] = rec.u
         write_recording(csv, cols, rec.sidecar)
