@@ -38,6 +38,24 @@ def library() -> ctypes.CDLL:
     return lib
 
 
+DISCREPANCY_PORTS = ("rotor", "spool", "slide", "chamber", "coupling")   # V2D_PORT_* order
+
+
+class DiscrepancyInput(ctypes.Structure):
+    """v2d_discrepancy_input of valve_discrepancy.h."""
+
+    _fields_ = [(n, ctypes.c_double) for n in ("theta", "theta_dot", "rotor", "rotor_dot", "x", "x_dot",
+                                               "pressure", "field_angle", "current_a", "current_b", "time",
+                                               "lead", "cos_beta", "h0", "r_d")] + [("Z", ctypes.c_int)]
+
+
+class DiscrepancyOutput(ctypes.Structure):
+    """v2d_discrepancy_output of valve_discrepancy.h."""
+
+    _fields_ = [("port", ctypes.c_double * len(DISCREPANCY_PORTS)),
+                ("slope", ctypes.c_double * len(DISCREPANCY_PORTS))]
+
+
 class BridgeParams(ctypes.Structure):
     _fields_ = [(n, ctypes.c_double) for n in ("R", "r_d", "beta", "h0", "C_d", "rho", "p_s", "G_l",
                                                "cos_beta", "Re_c", "mu", "jet_coef")]
@@ -68,6 +86,7 @@ def _declare(lib: ctypes.CDLL) -> None:
         "v2d_clearance_geometry": (None, [d, d, d, d, p(d), p(d), p(d)]),
         "v2d_phase_currents": (None, [d, d, p(d), p(d), p(d), p(d), p(d)]),
         "v2d_back_emf": (None, [d, ctypes.c_int, d, d, p(d)]),
+        "v2d_discrepancy_eval": (ctypes.c_int, [p(d), ctypes.c_int, p(DiscrepancyInput), p(DiscrepancyOutput)]),
         "v2d_plugin_nstate": (ctypes.c_int, []),
     }
     for name, (restype, argtypes) in sig.items():

@@ -24,6 +24,12 @@ connected to the null of the effect-free valve:
 
 On the `valve` experiment theta is imposed (its rest value is the rest command) and
 only x, p_c are solved; the stepper idles with its field at 0.
+
+Discovered terms that act in the plugin (docs/physics.md 12) count like effects: their
+ports, evaluated by the C evaluator of valve_discrepancy.c at the still valve (every
+velocity zero, t = 0, the phase currents at the rest phasor), join the balances above
+(a torque on the rotor or the spool, a coupling torque, a force on the slide, a flow into
+the chamber inside continuity) and the same fixed point is iterated.
 """
 from __future__ import annotations
 
@@ -31,11 +37,13 @@ import ctypes
 import math
 from dataclasses import dataclass
 
+import numpy as np
 from scipy.optimize import brentq
 
 from . import laws
 from .errors import Valve2dError
 from .model import PhysicsSetup
+from .native import DiscrepancyInput, DiscrepancyOutput, library
 
 _THETA_TOL_RAD = 1e-15
 _NULL_SHIFTING = ("T_L", "G_l")   # numerics whose non-zero value moves the rest off the null
@@ -53,36 +61,44 @@ class RestState:
     currents: tuple[float, float]   # normalised phase currents (cos Z theta_m0, sin Z theta_m0)
 
 
-def rest_state(setup: PhysicsSetup, experiment: str = "digital", rest_command: float = 0.0) -> RestState:
+def rest_state(setup: PhysicsSetup, experiment: str = "digital", rest_command: float = 0.0,
+               discrepancy=None) -> RestState:
     """The static equilibrium of section 7 for the valve of `setup` with the field (digital)
-    or the imposed spool angle (valve) at `rest_command` [rad]."""
+    or the imposed spool angle (valve) at `rest_command` [rad]; `discrepancy` is the table of
+    discovered plugin terms (model.discrepancy_table), or None."""
+    ports = _Ports(setup, discrepancy, rest_command) if discrepancy is not None and discrepancy[0] > 0.5 else None
     p, n = setup.params, setup.numerics
-    if rest_command == 0.0 and not any(n[k] != 0.0 for k in _NULL_SHIFTING):
+    if rest_command == 0.0 and ports is None and not any(n[k] != 0.0 for k in _NULL_SHIFTING):
         # every other law vanishes at the null (the jets cancel, the holes' flows balance at
         # p_s/2, frictions and detent are zero at rest): the null is the equilibrium exactly
         return RestState(0.0, 0.0, 0.0, 0.0, 0.5 * p.p_s, (1.0, 0.0))
-    bridge = _StaticBridge(setup)
+    bridge = _StaticBridge(setup, ports)
     if experiment == "valve":
-        x, p_c, _ = bridge.slide(rest_command)
+        x, p_c, _ = bridge.slide(rest_command, 0.0)
         return RestState(0.0, 0.0, rest_command, x, p_c, (1.0, 0.0))
     theta_m0 = rest_command
-    theta = theta_m0
+    theta, rotor = theta_m0, theta_m0
     for _ in range(100):
-        x, p_c, jet = bridge.slide(theta)
+        x, p_c, jet = bridge.slide(theta, rotor)
         coupling = n["T_L"] + p.R * math.sin(p.beta) * jet        # T_c = T_L - T_flow,theta
-        rotor = _rotor_angle(theta_m0, coupling, p.T_m, p.Z, n["T_d"])
-        twist = coupling / p.k_t
-        if coupling != 0.0:
-            twist += math.copysign(0.5 * setup.backlash, coupling)
+        spring = rotor_load = coupling
+        if ports is not None:   # discovered torques (plugin: spool gets spool + coupling, rotor rotor - coupling)
+            q = ports.at(theta, rotor, x, p_c)
+            spring = coupling - q[1] - q[4]          # what the coupling's spring must carry
+            rotor_load = coupling - q[1] - q[0]      # what the stepper must hold
+        rotor = _rotor_angle(theta_m0, rotor_load, p.T_m, p.Z, n["T_d"])
+        twist = spring / p.k_t
+        if spring != 0.0:
+            twist += math.copysign(0.5 * setup.backlash, spring)
         new = rotor - twist
-        if abs(new - theta) <= _THETA_TOL_RAD:
+        if abs(new - theta) <= _THETA_TOL_RAD * (1.0 if ports is None else 1e3):
             theta = new
             break
         theta = new
     else:
         raise Valve2dError("no rest state: the static equilibrium of docs/physics.md section 7 "
                            "did not converge")
-    x, p_c, _ = bridge.slide(theta)
+    x, p_c, _ = bridge.slide(theta, rotor)
     za = p.Z * theta_m0
     return RestState(theta_m0, rotor, theta, x, p_c, (math.cos(za), math.sin(za)))
 
@@ -90,34 +106,80 @@ def rest_state(setup: PhysicsSetup, experiment: str = "digital", rest_command: f
 class _StaticBridge:
     """Continuity at rest (x' = 0) and the slide's static balance, from the C laws."""
 
-    def __init__(self, setup: PhysicsSetup):
+    def __init__(self, setup: PhysicsSetup, ports=None):
         self.p, n = setup.params, setup.numerics
         self.leak, self.Re_c, self.jet = n["G_l"], n["Re_c"], n["jet_coef"]
         self.bp = laws.bridge_params(self.p, self.leak, self.Re_c, self.jet)
+        self.ports = ports
 
-    def pressure_and_jet(self, e: float) -> tuple[float, float]:
-        p_c, _ = laws.chamber_pressure(self.p, e, 0.0, self.leak, self.Re_c)
+    def pressure_and_jet(self, e: float, theta: float = 0.0, rotor: float = 0.0,
+                         x: float = 0.0) -> tuple[float, float]:
+        if self.ports is None:
+            p_c, _ = laws.chamber_pressure(self.p, e, 0.0, self.leak, self.Re_c)
+        else:   # continuity with the discovered chamber flow: Q_A - Q_B - Q_leak + Q_port(p_c) = 0
+            def net(pc):
+                return (laws.chamber_net_inflow(self.p, e, pc, self.leak, self.Re_c)
+                        + self.ports.at(theta, rotor, x, pc)[3])
+            lo, hi, span = 0.0, self.p.p_s, self.p.p_s
+            while net(lo) < 0.0 and span < 1e3 * self.p.p_s:
+                lo -= span
+                span *= 2.0
+            span = self.p.p_s
+            while net(hi) > 0.0 and span < 1e3 * self.p.p_s:
+                hi += span
+                span *= 2.0
+            if not net(lo) >= 0.0 >= net(hi):
+                raise Valve2dError("no rest state: continuity has no root with the discovered chamber flow")
+            p_c = brentq(net, lo, hi, xtol=1e-9, rtol=1e-15, maxiter=200)
         jet = laws.library().v2d_jet_force(ctypes.byref(self.bp), e, p_c, None, None) if self.jet else 0.0
         return p_c, jet
 
-    def slide(self, theta: float) -> tuple[float, float, float]:
-        """(x, p_c, F_A - F_B) at rest for the spool angle theta."""
+    def slide(self, theta: float, rotor: float = 0.0) -> tuple[float, float, float]:
+        """(x, p_c, F_A - F_B) at rest for the spool angle theta (rotor: for discovered terms)."""
         p = self.p
         lead, cos_b = p.screw_lead, math.cos(p.beta)
 
         def residual(x):
-            p_c, jet = self.pressure_and_jet(lead * theta - x)
-            return p.end_area * p_c - 0.5 * p.end_area * p.p_s - p.k_a * x + cos_b * jet
+            p_c, jet = self.pressure_and_jet(lead * theta - x, theta, rotor, x)
+            f = p.end_area * p_c - 0.5 * p.end_area * p.p_s - p.k_a * x + cos_b * jet
+            if self.ports is not None:
+                f += self.ports.at(theta, rotor, x, p_c)[2]
+            return f
 
-        # the root has both holes open: |e| cos(beta) < h0
-        span = p.h0 / cos_b
+        # the root lies where the holes can still move the balance: between hole A fully open
+        # (h_A = 2 r_d, B shut) and hole B fully open; usually both are open (|e| cos(beta) < h0),
+        # but a large leak rests the spool with B shut
+        span = (2.0 * p.r_d - p.h0) / cos_b
         lo, hi = lead * theta - span, lead * theta + span
         if not residual(lo) > 0.0 > residual(hi):
-            raise Valve2dError(f"no rest state: at theta = {theta:g} rad the bridge cannot hold the "
-                               f"spool (the centring spring k_a = {p.k_a:g} N/m outweighs the end forces)")
+            raise Valve2dError(f"no rest state: at theta = {theta:g} rad the bridge cannot hold the spool "
+                               f"even with one hole fully open (chamber leak G_l = {self.leak:g} m^3/(s Pa), "
+                               f"centring spring k_a = {p.k_a:g} N/m)")
         x = brentq(residual, lo, hi, xtol=1e-18, rtol=1e-15, maxiter=200)
-        p_c, jet = self.pressure_and_jet(lead * theta - x)
+        p_c, jet = self.pressure_and_jet(lead * theta - x, theta, rotor, x)
         return x, p_c, jet
+
+
+class _Ports:
+    """Discovered plugin terms at the still valve: the C evaluator of valve_discrepancy.c with
+    every velocity zero, t = 0 and the phase currents at the rest phasor."""
+
+    def __init__(self, setup: PhysicsSetup, table, theta_m0: float):
+        p = setup.params
+        self.table = np.ascontiguousarray(table, dtype=float)
+        za = p.Z * theta_m0
+        self.inp = DiscrepancyInput(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, theta_m0, math.cos(za), math.sin(za), 0.0,
+                                    p.screw_lead, math.cos(p.beta), p.h0, p.r_d, int(p.Z))
+        self.out = DiscrepancyOutput()
+        self.fn = library().v2d_discrepancy_eval
+
+    def at(self, theta: float, rotor: float, x: float, p_c: float):
+        """The five port outputs (rotor, spool, slide, chamber, coupling) at this still state."""
+        self.inp.theta, self.inp.rotor, self.inp.x, self.inp.pressure = theta, rotor, x, p_c
+        ptr = self.table.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        if self.fn(ptr, len(self.table), ctypes.byref(self.inp), ctypes.byref(self.out)) < 0:
+            raise Valve2dError("the table of discovered terms is malformed")
+        return tuple(self.out.port)
 
 
 def _rotor_angle(theta_m0: float, torque: float, T_m: float, Z: int, T_d: float) -> float:

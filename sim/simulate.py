@@ -23,7 +23,7 @@ from valve2d.controllers.microstepping import RateLimitedMicrostepper
 from .effects import Effect
 from .errors import NumericalInstability, Valve2dError
 from .measurement import measured
-from .model import build_model, initial_state, plugin_state_layout, scratch_data, state_offsets
+from .model import build_model, discrepancy_table, initial_state, plugin_state_layout, scratch_data, state_offsets
 from .parameters import PAPER, ValveParameters
 from .rest import rest_state
 
@@ -47,6 +47,7 @@ class Run:
     # theta_c0 [rad] (docs/physics.md 4, 7): the command the valve rests at before t = 0 (the
     # field's and the limiter's start; on `valve`, the imposed spool angle before t = 0)
     rest_command: float = 0.0
+    discovered: tuple = ()               # discovered terms (docs/physics.md 12; valve2d.sim.discovery)
 
 
 @dataclass
@@ -105,11 +106,13 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -
         if not (math.isfinite(run.duration) and run.duration > 0):
             raise Valve2dError(f"--duration = {run.duration} s must be positive")
         _check_rest_command(run)
-        m, setup = build_model(run.params, run.effects, run.experiment, run.dt)
+        plugin_terms = tuple(term for term in run.discovered if term.in_plugin)
+        m, setup = build_model(run.params, run.effects, run.experiment, run.dt, discrepancy=plugin_terms)
         h = m.opt.timestep
         n_steps = int(round(run.duration / h))
         ctrl, schedule = _controls(run, setup, n_steps, h)
-        rest = rest_state(setup, run.experiment, run.rest_command)
+        rest = rest_state(setup, run.experiment, run.rest_command,
+                          discrepancy_table(plugin_terms) if plugin_terms else None)
         prepared.append((run, m, setup, ctrl, schedule, n_steps, rest))
 
     results: list[SimulationResult | None] = [None] * len(runs)
@@ -183,10 +186,15 @@ def _result(item, init, states, off, layout) -> SimulationResult:
     if setup.numerics["jet_coef"] != 0.0:
         extras["jet_force"] = step_output("jet_force")                     # F_A - F_B [N]
     s = setup.sensor
+    theta = measured(t, theta_true, s["tau_theta"], s["k_theta"], s["f_theta"], rest.spool_angle)
+    x = measured(t, x_true, s["tau_x"], s["k_x"], s["f_x"], rest.x)
+    if run.discovered:   # discovered sensor-port terms act on the measured signals
+        from .discovery.sensor import measured_with_terms
+
+        theta = measured_with_terms(run.discovered, "theta", t, theta)
+        x = measured_with_terms(run.discovered, "x", t, x)
     return SimulationResult(
-        run=run, t=t, u=u,
-        theta=measured(t, theta_true, s["tau_theta"], s["k_theta"], s["f_theta"], rest.spool_angle),
-        x=measured(t, x_true, s["tau_x"], s["k_x"], s["f_x"], rest.x),
+        run=run, t=t, u=u, theta=theta, x=x,
         theta_true=theta_true, x_true=x_true, field_angle=field_angle,
         command_angle=command_angle, rotor_angle=q[:, qa["rotor"]],
         chamber_pressure=pressure, slips=ps[:, layout["slips"]].copy(), dt=h, extras=extras,

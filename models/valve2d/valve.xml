@@ -48,6 +48,8 @@
     <numeric name="valve2d/cavitation" data="0"/>
     <numeric name="valve2d/p_v" data="-1e5"/>
     <numeric name="valve2d/backlash_half" data="0"/>
+    <!-- discovered terms (docs/physics.md 12): [n, then per term port, kind, variable, p1, p2, c] -->
+    <numeric name="valve2d/discrepancy" size="49"/>
   </custom>
 
   <asset>

@@ -1,6 +1,6 @@
 """`valve2d diagnose DIR`: mismatch diagnosis of a recording set (sim/diagnosis/).
 
-    valve2d diagnose DIR [--params FILE] [--json OUT.json] [--report OUT.md] [--seed N] [--quick]
+    valve2d diagnose DIR [--params FILE] [--json OUT.json] [--report OUT.md] [--seed N] [--quick] [--discover]
 
 Writes the Markdown report (figures beside it, default diagnosis.md) and, with
 --json, the machine-readable result of docs/recordings.md; prints the verdict
@@ -42,6 +42,9 @@ def configure_parser(p) -> None:
                    help="Markdown report; PNG figures are written beside it as OUT_*.png (default: diagnosis.md)")
     p.add_argument("--seed", type=int, default=0, help="seed of the extra fit starts")
     p.add_argument("--quick", action="store_true", help="coarser screening grids and shorter fits")
+    p.add_argument("--discover", action="store_true",
+                   help="run the discovery stage (terms outside the vocabulary, docs/physics.md 12) even when the "
+                        "vocabulary explains the set; it runs anyway when a real mismatch remains")
     add_progress_argument(p)
 
 
@@ -65,6 +68,9 @@ def verdict_line(res: dict) -> str:
     """The one-line verdict: effects with values and 95 % intervals, recalibrations, units given."""
     line = f"verdict: {res['verdict']}"
     for e in res.get("explanation", []):
+        if e.get("discovered"):
+            line += f"; discovered at the {e['port']} port: {e['words']}"
+            continue
         name = e["effect"]
         known = not e.get("discovered", False)
         parts = []
@@ -108,8 +114,11 @@ def run(args) -> int:
     from ..diagnosis.report import write_json, write_report
 
     outcome = diagnose(args.directory, params_file=args.params, seed=args.seed, quick=args.quick,
-                       progress=progress_enabled(args))
-    written = write_report(outcome, Path(args.report), args.directory)
+                       progress=progress_enabled(args), discover=True if args.discover else None)
+    # the report shows discovered entries in their own section; the discovered model is written beside it
+    from ..discovery.cli_hook import write_discovery
+
+    written = write_discovery(outcome, Path(args.report), args.directory, write_report)
     if args.json:
         written.append(write_json(outcome.result, Path(args.json)))
     res = _as_dict(outcome.result)

@@ -68,6 +68,9 @@ def configure_parser(p) -> None:
                    help="digital: u -> controller -> stepper -> spool; valve: the spool rotation imposed "
                         "(the paper's Fig. 4 rig)")
     add_valve_arguments(p)
+    p.add_argument("--discovered", metavar="FILE.json",
+                   help="replay a discovered model (valve2d diagnose's <report>_discovered.json; docs/physics.md 12): "
+                        "its base parameters and effects, then --set and --effect, plus its discovered terms")
     g = p.add_argument_group("outputs (checked before the run; written atomically)")
     g.add_argument("--out", metavar="OUT.csv",
                    help="write the recording OUT.csv and its sidecar OUT.json (without --out and --video: "
@@ -135,16 +138,25 @@ def run(args) -> int:
     from ..simulate import Run, report_slips, simulate
 
     params, effects = valve_from_args(args)
+    discovered = ()
+    if args.discovered:   # a discovered model (docs/physics.md 12)
+        from ..discovery.model_file import apply_to
+
+        params, effects, discovered = apply_to(args.discovered, params, effects, args.set)
     command, duration, label = command_from_args(args, params)
     _check_outputs(args)
-    the_run = Run(command, duration, params, effects, args.experiment, args.mode, args.dt, label)
+    the_run = Run(command, duration, params, effects, args.experiment, args.mode, args.dt, label,
+                  discovered=discovered)
     check_budget([the_run], f"--duration {duration:g} s")
     result = simulate(the_run)
     report_slips(result)
     if args.out:
         from ..recording import result_sidecar, write_recording
 
-        write_recording(args.out, result.columns(), result_sidecar(result, label))
+        sidecar = result_sidecar(result, label)
+        if discovered:
+            sidecar["discovered"] = [t.to_dict() for t in discovered]
+        write_recording(args.out, result.columns(), sidecar)
         print(f"wrote {args.out} and {Path(args.out).with_suffix('.json')} ({len(result.t)} samples, "
               f"dt = {result.dt:g} s)")
     if args.video:
