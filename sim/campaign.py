@@ -19,13 +19,17 @@ deviation of `noise_frac` of the signal's full scale:
     sigma_x     = noise_frac * R * tan(beta) * N_0 * dtheta
 
 (full scales of the nominal valve: the sensors are ranged for the valve the rig
-believes it tests).
+believes it tests). `RigNuisances` adds what a real rig adds on top of that
+(docs/recordings.md section 2): an offset per recording and signal, mains hum
+and its harmonics, coloured (low-passed and 1/f) noise, an ADC's quantization,
+irregular sample times; any sample rate.
 
 How concealed a truth is, is measured on the noise-free signals by the NRMSE of
 `docs/recordings.md`: per signal, RMS(truth - nominal) / RMS(truth) over the whole set.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -61,6 +65,134 @@ SIGNALS = ("theta", "x")
 
 
 @dataclass(frozen=True)
+class Multisine:
+    """Sum of sines sum_j a_j sin(2 pi f_j t + phi_j) [rad] (a rig's broadband test signal)."""
+
+    amplitudes: tuple
+    frequencies: tuple
+    phases: tuple
+
+    def __call__(self, t):
+        t = np.asarray(t, dtype=float)
+        out = np.zeros_like(t)
+        for a, f, ph in zip(self.amplitudes, self.frequencies, self.phases):
+            out = out + a * np.sin(2 * np.pi * f * t + ph)
+        return out
+
+
+@dataclass(frozen=True)
+class Staircase:
+    """Piecewise-constant levels [rad], each held for `hold` seconds from t = 0."""
+
+    levels: tuple
+    hold: float
+
+    def __call__(self, t):
+        t = np.asarray(t, dtype=float)
+        k = np.clip(np.floor(t / self.hold).astype(int), 0, len(self.levels) - 1)
+        return np.asarray(self.levels, dtype=float)[k]
+
+
+@dataclass(frozen=True)
+class Ramp:
+    """Piecewise-linear command through the points (times [s], values [rad]), held beyond."""
+
+    times: tuple
+    values: tuple
+
+    def __call__(self, t):
+        return np.interp(np.asarray(t, dtype=float), self.times, self.values)
+
+
+@dataclass(frozen=True)
+class Windowed:
+    """`command(t - start)` between `start` and `stop`, the rest value `rest` outside:
+    a rig's record with the valve at rest before and after the motion."""
+
+    command: object
+    start: float
+    stop: float
+    rest: float = 0.0
+
+    def __call__(self, t):
+        t = np.asarray(t, dtype=float)
+        inside = (t >= self.start) & (t < self.stop)
+        return np.where(inside, self.command(np.clip(t - self.start, 0.0, None)), self.rest)
+
+
+@dataclass(frozen=True)
+class RigNuisances:
+    """What a test rig adds to a signal that is not the valve (docs/recordings.md section 2).
+
+    Sizes are fractions of the signal's full scale (`full_scale`); each recording
+    draws its own offset (normal, sd `offset_frac`) and hum phases.
+
+    - offset: a constant per recording and signal;
+    - hum: mains lines at `mains_hz` * (1, 2, 3, ...) with amplitudes `hum_frac`;
+    - noise: white (`white_frac`), plus first-order low-passed noise (`red_frac`
+      RMS, corner `red_corner_hz`) and 1/f noise (`pink_frac` RMS, from 1 Hz to
+      Nyquist): a coloured spectrum;
+    - quantization: values rounded to `quantization_frac` of full scale;
+    - sample times jittered by up to `jitter_frac` of the period (irregular sampling).
+    """
+
+    offset_frac: float = 0.0
+    hum_frac: tuple = ()
+    mains_hz: float = 50.0
+    white_frac: float = 0.003
+    red_frac: float = 0.0
+    red_corner_hz: float = 100.0
+    pink_frac: float = 0.0
+    quantization_frac: float = 0.0
+    jitter_frac: float = 0.0
+
+    def sample_times(self, duration: float, sample_rate_hz: float, rng) -> np.ndarray:
+        n = int(math.floor(duration * sample_rate_hz + 1e-9)) + 1
+        t = np.arange(n) / sample_rate_hz
+        if self.jitter_frac > 0:
+            t[1:-1] += rng.uniform(-self.jitter_frac, self.jitter_frac, n - 2) / sample_rate_hz
+        return t
+
+    def noise(self, t: np.ndarray, scale: float, rng) -> np.ndarray:
+        """Coloured noise on the sample times t (its spectrum set on a uniform grid)."""
+        n = len(t)
+        fs = (n - 1) / (t[-1] - t[0]) if n > 1 else 1.0
+        out = rng.normal(0.0, self.white_frac * scale, n)
+        if self.red_frac > 0:
+            a = math.exp(-2 * math.pi * self.red_corner_hz / fs)
+            w = rng.normal(0.0, 1.0, n)
+            red = np.empty(n)
+            acc = rng.normal(0.0, 1.0)
+            for i, wi in enumerate(w.tolist()):
+                acc = a * acc + math.sqrt(1 - a * a) * wi
+                red[i] = acc
+            out += self.red_frac * scale * red
+        if self.pink_frac > 0:
+            spec = np.fft.rfft(rng.normal(0.0, 1.0, n))
+            f = np.fft.rfftfreq(n, 1.0 / fs)
+            spec[1:] /= np.sqrt(np.maximum(f[1:], 1.0))
+            spec[0] = 0.0
+            pink = np.fft.irfft(spec, n)
+            out += self.pink_frac * scale * pink / (np.std(pink) + 1e-300)
+        return out
+
+    def apply(self, t: np.ndarray, clean: np.ndarray, scale: float, rng) -> tuple[np.ndarray, dict]:
+        """The recorded signal and the nuisances drawn for it (for the truth file)."""
+        offset = float(rng.normal(0.0, self.offset_frac * scale)) if self.offset_frac > 0 else 0.0
+        y = clean + offset + self.noise(t, scale, rng)
+        hum = []
+        for k, a in enumerate(self.hum_frac, start=1):
+            if a > 0:
+                phase = float(rng.uniform(0, 2 * np.pi))
+                y = y + a * scale * np.sin(2 * np.pi * k * self.mains_hz * t + phase)
+                hum.append({"frequency_hz": k * self.mains_hz, "amplitude": a * scale, "phase": phase})
+        q = self.quantization_frac * scale
+        if q > 0:
+            y = q * np.round(y / q)
+        return y, {"offset": offset, "hum": hum, "quantization_step": q}
+
+
+@dataclass(frozen=True)
 class PlannedRecording:
     """One experiment of the campaign: file stem, command, duration, description."""
 
@@ -68,6 +200,8 @@ class PlannedRecording:
     command: object
     duration: float   # [s]
     description: str
+    experiment: str = "digital"
+    sample_rate_hz: float | None = None     # None: the campaign's rate
 
 
 def campaign_plan(params: ValveParameters = PAPER) -> list[PlannedRecording]:
@@ -300,8 +434,11 @@ def generate_campaign(out_dir, effects=(), recalibration: dict | None = None,
                       params: ValveParameters = PAPER,
                       sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
                       description: str = DEFAULT_DESCRIPTION,
-                      truth_path=None, extra_truth: dict | None = None) -> list[Path]:
-    """Write one synthetic test campaign (14 recordings) on one valve.
+                      truth_path=None, extra_truth: dict | None = None, *,
+                      nuisances: RigNuisances | None = None,
+                      plan: list[PlannedRecording] | None = None,
+                      truth_dt: float | None = None) -> list[Path]:
+    """Write one synthetic test campaign (14 recordings by default) on one valve.
 
     Parameters
     ----------
@@ -312,19 +449,28 @@ def generate_campaign(out_dir, effects=(), recalibration: dict | None = None,
     recalibration : dict, optional
         Nominal parameters that are wrong: their true values {name: value}.
     noise_frac : float
-        Standard deviation of the sensor noise, as a fraction of full scale.
+        Standard deviation of the white sensor noise, as a fraction of full scale
+        (without `nuisances`).
     seed : int
         Seed of the noise generator (same seed, same files).
     params : ValveParameters
         The nominal valve (what the sidecars state).
     sample_rate_hz : float
-        Sampling rate of the recordings.
+        Sampling rate of the recordings (a planned recording may have its own).
     description : str
         Campaign description, written to every sidecar; must not hint at the truth.
     truth_path : path, optional
         Where to write the truth JSON; must lie outside `out_dir`.
     extra_truth : dict, optional
         More entries for the truth file (e.g. the benchmark's case category).
+    nuisances : RigNuisances, optional
+        What a rig adds (offsets, hum, coloured noise, quantization, jitter): a
+        rig-like campaign. Every recording then starts with the valve at rest at its
+        initial command, and the truth file lists the nuisances drawn.
+    plan : list of PlannedRecording, optional
+        The experiments (default `campaign_plan(params)`).
+    truth_dt : float, optional
+        Integration step of the truth (default: `stable_timestep`).
 
     Returns
     -------
@@ -340,29 +486,50 @@ def generate_campaign(out_dir, effects=(), recalibration: dict | None = None,
         raise Valve2dError(f"sample_rate_hz = {sample_rate_hz} Hz must be positive")
     effects = effects_from_list(effects)
     recalibration = dict(recalibration or {})
-    plan = campaign_plan(params)
-    results = simulate_campaign(params, effects, recalibration, plan)
-    signals = [resample(r, sample_rate_hz) for r in results]
+    plan = campaign_plan(params) if plan is None else list(plan)
     scale = full_scale(params)
-    sigma = {sig: noise_frac * scale[sig] for sig in SIGNALS}
     rng = np.random.default_rng(seed)
     nominal_params = params.to_dict()
     paths = []
-    for rec, cols in zip(plan, signals):
-        noisy = {"t": cols["t"], "u": cols["u"]}
-        for sig in SIGNALS:
-            noisy[sig] = cols[sig] + rng.normal(0.0, sigma[sig], cols[sig].shape)
-        sidecar = {"experiment": "digital", "params": nominal_params,
-                   "description": f"{description}: {rec.description}"}
-        paths.append(write_recording(out_dir / f"{rec.name}.csv", noisy, sidecar))
+    drawn = {}
+    if nuisances is None:
+        results = simulate_campaign(params, effects, recalibration, plan)
+        signals = [resample(r, rec.sample_rate_hz or sample_rate_hz) for r, rec in zip(results, plan)]
+        sigma = {sig: noise_frac * scale[sig] for sig in SIGNALS}
+        for rec, cols in zip(plan, signals):
+            noisy = {"t": cols["t"], "u": cols["u"]}
+            for sig in SIGNALS:
+                noisy[sig] = cols[sig] + rng.normal(0.0, sigma[sig], cols[sig].shape)
+            sidecar = {"experiment": "digital", "params": nominal_params,
+                       "description": f"{description}: {rec.description}"}
+            paths.append(write_recording(out_dir / f"{rec.name}.csv", noisy, sidecar))
+    else:
+        results, signals = rig_signals(params, effects, recalibration, plan, sample_rate_hz, rng, nuisances,
+                                       truth_dt)
+        sigma = {sig: nuisances.white_frac * scale[sig] for sig in SIGNALS}
+        for rec, cols in zip(plan, signals):
+            noisy = {"t": cols["t"]} if rec.experiment == "valve" else {"t": cols["t"], "u": cols["u"]}
+            drawn[rec.name] = {}
+            for sig in SIGNALS:
+                if rec.experiment == "valve" and sig == "theta":
+                    noisy[sig] = cols[sig]          # the imposed rotation, measured without a nuisance here
+                    continue
+                noisy[sig], drawn[rec.name][sig] = nuisances.apply(cols["t"], cols[sig], scale[sig], rng)
+            sidecar = {"experiment": rec.experiment, "params": nominal_params,
+                       "description": f"{description}: {rec.description}"}
+            paths.append(write_recording(out_dir / f"{rec.name}.csv", noisy, sidecar))
     if truth_path is not None:
-        nominal = campaign_signals(params, (), None, sample_rate_hz)
+        if nuisances is None:
+            nominal = campaign_signals(params, (), None, sample_rate_hz)
+        else:
+            nominal = rig_signals(params, (), None, plan, sample_rate_hz, None, nuisances, truth_dt,
+                                  times=[c["t"] for c in signals])[1]
         truth = {
             "recording_set": str(out_dir),
             "effects": [e.to_dict() for e in effects],
             "recalibration": recalibration,
             "nominal_params": nominal_params,
-            "noise_frac": noise_frac,
+            "noise_frac": noise_frac if nuisances is None else nuisances.white_frac,
             "noise_sigma": sigma,
             "seed": seed,
             "sample_rate_hz": sample_rate_hz,
@@ -370,11 +537,36 @@ def generate_campaign(out_dir, effects=(), recalibration: dict | None = None,
             "difference_to_noise": difference_to_noise(signals, nominal, sigma),
             "slips": {rec.name: r.slip_count for rec, r in zip(plan, results) if r.slip_count},
         }
+        if nuisances is not None:
+            truth["nuisances"] = {"model": dataclasses.asdict(nuisances), "drawn": drawn}
         truth.update(extra_truth or {})
         truth_path = Path(truth_path)
         truth_path.parent.mkdir(parents=True, exist_ok=True)
         truth_path.write_text(json.dumps(truth, indent=2) + "\n")
     return paths
+
+
+def rig_signals(params: ValveParameters, effects, recalibration, plan, sample_rate_hz: float, rng,
+                nuisances: RigNuisances, truth_dt: float | None = None, times=None):
+    """(results, noise-free columns) of a rig-like campaign: every run starts at rest at
+    its initial command, is integrated at `truth_dt` and read at each recording's own
+    (possibly jittered) sample times; `times` reuses given sample times."""
+    from .diagnosis.replay import rest_started
+
+    effects = effects_from_list(effects)
+    truth = true_parameters(params, recalibration)
+    dt = truth_dt if truth_dt is not None else stable_timestep(truth, effects)
+    prepared = [rest_started(Run(rec.command, rec.duration + 2 * dt, params=truth, effects=effects,
+                                 experiment=rec.experiment, dt=dt, label=rec.name)) for rec in plan]
+    results = simulate_batch([run for run, _ in prepared])
+    signals = []
+    for k, (rec, (run, lead), res) in enumerate(zip(plan, prepared, results)):
+        fs = rec.sample_rate_hz or sample_rate_hz
+        t = times[k] if times is not None else nuisances.sample_times(rec.duration, fs, rng)
+        tt = res.t - lead
+        signals.append({"t": t, "u": np.asarray(rec.command(t), dtype=float),
+                        "theta": np.interp(t, tt, res.theta), "x": np.interp(t, tt, res.x)})
+    return results, signals
 
 
 # The README's demo: Coulomb friction on the spool rotation (docs/physics.md 6) of

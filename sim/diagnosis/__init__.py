@@ -13,6 +13,12 @@ separates equal explanations), `signatures` (data-driven shapes for an
 unexplained residual), `engine` (the whole diagnosis), `report` (Markdown and
 figures), `cli` (`valve2d diagnose`).
 """
-from .engine import Outcome, diagnose
-
 __all__ = ["Outcome", "diagnose"]
+
+
+def __getattr__(name):      # the engine (and its imports) load on first use
+    if name in __all__:
+        from . import engine
+
+        return getattr(engine, name)
+    raise AttributeError(name)

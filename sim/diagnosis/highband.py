@@ -6,13 +6,12 @@ physically there, a self-excited oscillation (oil column against the spool,
 a coupling resonance rung by the PWM), has a phase no model can reproduce
 sample by sample (a 0.1 % change of the bulk modulus shifts such an
 oscillation by a third of its RMS). So the high band is compared by power:
-Welch spectra of the recorded and the predicted signal, summed over bands of
-HF_BAND_HZ from f_c to fs/2,
+Hann periodograms of the recorded and the predicted signal (one FFT each),
+summed over bands of HF_BAND_HZ from f_c to fs/2,
 
     d_j = sqrt(P_rec,j) - sqrt(P_pred,j + P_noise,j),
 
-with P_noise,j = sigma^2 * width_j / (fs/2) for white noise of per-sample
-sigma. A block's cost is sum_j d_j^2 over (the nominal model's own high-band
+with P_noise,j the noise spectrum (noise.py) integrated over band j. A block's cost is sum_j d_j^2 over (the nominal model's own high-band
 power, i.e. its PWM ripple, + (floor * RMS)^2 + noise power): ripple
 differences between implementations stay near 1, an oscillation the model
 lacks does not.
@@ -25,26 +24,27 @@ RMS (set: SET_TOLERANCE) it is reported.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import welch
-
 from .noise import MODEL_FORM_FLOOR
 
+__all__ = ["HF_BAND_HZ", "HighBand", "HFBlock", "high_band", "band_powers", "noise_powers", "hf_block",
+           "extra_band_words"]
+
 HF_BAND_HZ = 250.0
-_NPERSEG = 512
 _RIPPLE_POWER_ALLOWANCE = 4.0
 
 
 @dataclass(frozen=True)
 class HighBand:
-    """Band edges and Welch settings for one sampling rate."""
+    """Band edges for one sampling rate and record length."""
 
     edges: np.ndarray       # [Hz], from f_c to fs/2
     sample_rate_hz: float
-    nperseg: int
+    n_samples: int
 
     @property
     def centres(self) -> np.ndarray:
@@ -56,25 +56,35 @@ def high_band(cutoff_hz: float, sample_rate_hz: float, n_samples: int) -> HighBa
     if nyq <= cutoff_hz * 1.5 or n_samples < 64:
         return None
     edges = np.append(np.arange(cutoff_hz, nyq - 0.5 * HF_BAND_HZ, HF_BAND_HZ), nyq)
-    return HighBand(edges, sample_rate_hz, min(_NPERSEG, n_samples // 4))
+    return HighBand(edges, sample_rate_hz, n_samples)
+
+
+@functools.lru_cache(maxsize=64)
+def _bands(n: int, fs: float, edges: tuple) -> tuple:
+    f = np.fft.rfftfreq(n, 1.0 / fs)
+    e = np.asarray(edges)
+    idx = np.searchsorted(e, f, side="right") - 1
+    inside = (idx >= 0) & (idx < len(e) - 1) & (f >= e[0])
+    bins = np.bincount(idx[inside], minlength=len(e) - 1).astype(float)
+    w = np.hanning(n)
+    return idx, inside, bins, w, float(np.sum(w**2))
 
 
 def band_powers(hb: HighBand, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(power per band [unit^2], degrees of freedom per band) of y's Welch spectrum."""
-    f, p = welch(y, fs=hb.sample_rate_hz, nperseg=hb.nperseg, detrend="constant")
-    df = f[1] - f[0]
-    n_seg = max(1, (len(y) - hb.nperseg // 2) // (hb.nperseg // 2))
-    idx = np.clip(np.searchsorted(hb.edges, f, side="right") - 1, -1, len(hb.edges) - 1)
-    out = np.zeros(len(hb.edges) - 1)
-    bins = np.zeros(len(hb.edges) - 1)
-    inside = (idx >= 0) & (idx < len(out)) & (f >= hb.edges[0])
-    np.add.at(out, idx[inside], p[inside] * df)
-    np.add.at(bins, idx[inside], 1.0)
-    return out, 2.0 * n_seg * np.maximum(bins, 1.0)
+    """(power per band [unit^2], degrees of freedom per band) of y's Hann periodogram."""
+    n = len(y)
+    idx, inside, bins, w, w2 = _bands(n, hb.sample_rate_hz, tuple(hb.edges))
+    spec = np.abs(np.fft.rfft((y - np.mean(y)) * w)) ** 2 * (2.0 / (w2 * n))
+    out = np.bincount(idx[inside], weights=spec[inside], minlength=len(hb.edges) - 1)
+    # Hann bins overlap: about 2 degrees of freedom per 1.5 bins
+    return out, np.maximum(2.0 * bins / 1.5, 2.0)
 
 
-def noise_powers(hb: HighBand, sigma: float) -> np.ndarray:
-    return sigma**2 * np.diff(hb.edges) / (0.5 * hb.sample_rate_hz)
+def noise_powers(hb: HighBand, noise) -> np.ndarray:
+    """The noise spectrum (noise.NoiseSpectrum) integrated over each band [unit^2]."""
+    if noise is None:
+        return np.zeros(len(hb.edges) - 1)
+    return np.array([noise.band_ms(lo=a, hi=b) for a, b in zip(hb.edges[:-1], hb.edges[1:])])
 
 
 @dataclass

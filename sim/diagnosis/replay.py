@@ -1,37 +1,51 @@
 """Replaying recordings on a model: every recording's own command, one model
-spec (nominal parameters, effects, sensor model), batched on MuJoCo's rollout
-threads.
+spec (nominal parameters, physics effects, sensor model), batched on MuJoCo's
+rollout threads.
 
-Sensor effects (sensor_delay, sensor_gain; docs/physics.md section 6) never need a
-new rollout on a `digital` recording: the measured signal is
+Every replay starts with the valve at rest at the recording's initial command
+(docs/physics.md section 7, docs/recordings.md section 2: "start away from the
+null"), through `rest_started`, the one place that knows how.
 
-    y_meas(t) = k * y_true(t - tau)          (measurement.py)
+Sensor effects (sensor_delay, sensor_gain and, where the simulator has it,
+sensor_lowpass; docs/physics.md section 6) never need a new rollout on a
+`digital` recording: the measured signal is the true one through the sensor
+(sim/measurement.py), applied here to the cached true signals. On a `valve`
+recording the measured theta is also the imposed input, so a theta-sensor
+delay or gain changes what the spool really did: theta_true(t) =
+theta_rec(t + tau_theta) / k_theta is replayed instead.
 
-applied here to the cached true signals. On a `valve` recording the measured
-theta is also the imposed input, so a theta-sensor error changes what the
-spool really did: theta_true(t) = theta_rec(t + tau_theta) / k_theta is
-replayed instead.
+Predictions are on the simulation grid (time from the recording's first
+sample); residuals.py reads them at the recording's own sample times (the
+simulation is interpolated, never the recording).
 """
 from __future__ import annotations
 
+import inspect
 import math
 from collections import OrderedDict
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
 from ..commands import Sampled
-from ..effects import Effect
+from ..effects import VOCABULARY, Effect
 from ..errors import NumericalInstability, Valve2dError
 from ..measurement import measured
 from ..model import DEFAULT_TIMESTEP_S, physics_setup, stability_limit, stiffest_oil_column
 from ..parameters import ValveParameters
 from ..simulate import Run, simulate_batch
 
-SENSOR_EFFECTS = ("sensor_delay", "sensor_gain")
+__all__ = ["SENSOR_EFFECTS", "SCREEN_TIMESTEP_S", "REST_SETTLE_S", "Spec", "Prediction", "Replayer",
+           "rest_started", "split_effects", "timestep"]
+
+SENSOR_EFFECTS = tuple(n for n in ("sensor_delay", "sensor_gain", "sensor_lowpass") if n in VOCABULARY)
 SCREEN_TIMESTEP_S = 50e-6       # coarse screening step: 0.4 % NRMSE vs 10 us at 300 Hz (measured)
+# the valve settles from a slow approach to its initial command within a few ms (stepper
+# w_m/2pi ~ 390 Hz at xi_m = 0.35: 1 % in ~5 ms; bridge tau_v = 0.85 ms): 20 ms of rest
+REST_SETTLE_S = 0.020
 _DURATION_QUANTUM_S = 0.005     # runs of equal step count share one rollout batch
-_CACHE_ENTRIES = 120
+_CACHE_ENTRIES = 160
+_SENSOR_KEYS = {"sensor_delay": ("tau", 0.0), "sensor_gain": ("k", 1.0), "sensor_lowpass": ("f", 0.0)}
 
 
 @dataclass(frozen=True)
@@ -40,10 +54,7 @@ class Spec:
 
     params: ValveParameters
     effects: tuple[Effect, ...] = ()
-    tau_theta: float = 0.0
-    tau_x: float = 0.0
-    k_theta: float = 1.0
-    k_x: float = 1.0
+    sensor: tuple[Effect, ...] = ()     # sensor effects (SENSOR_EFFECTS), at most one of each
     mode: str = "pwm"
 
     def physics_key(self) -> tuple:
@@ -52,35 +63,43 @@ class Spec:
 
     def with_effect(self, effect: Effect) -> "Spec":
         """This spec with `effect` switched on (replacing the same effect if present)."""
-        if effect.name == "sensor_delay":
-            return replace(self, tau_theta=effect.params["tau_theta"], tau_x=effect.params["tau_x"])
-        if effect.name == "sensor_gain":
-            return replace(self, k_theta=effect.params["k_theta"], k_x=effect.params["k_x"])
+        if effect.name in SENSOR_EFFECTS:
+            kept = tuple(e for e in self.sensor if e.name != effect.name)
+            return replace(self, sensor=tuple(sorted(kept + (effect,), key=lambda e: e.name)))
         kept = tuple(e for e in self.effects if e.name != effect.name)
         return replace(self, effects=kept + (effect,))
 
     def with_params(self, **changes) -> "Spec":
         return replace(self, params=self.params.replace(**changes))
 
+    def sensor_params(self, name: str) -> dict:
+        """Parameters of sensor effect `name` (its defaults when it is off)."""
+        for e in self.sensor:
+            if e.name == name:
+                return dict(e.params)
+        return {}
+
+    def sensor_of(self, signal: str) -> dict:
+        """{"tau": delay [s], "k": gain, "f": low-pass corner [Hz] or 0} of one signal."""
+        out = {}
+        for name, (key, default) in _SENSOR_KEYS.items():
+            out[key] = float(self.sensor_params(name).get(f"{_prefix(name)}_{signal}", default))
+        return out
+
     def all_effects(self) -> tuple[Effect, ...]:
         """Physics and sensor effects, as the vocabulary names them."""
-        out = list(self.effects)
-        if self.tau_theta or self.tau_x:
-            out.append(Effect("sensor_delay", {"tau_theta": self.tau_theta, "tau_x": self.tau_x}))
-        if self.k_theta != 1.0 or self.k_x != 1.0:
-            out.append(Effect("sensor_gain", {"k_theta": self.k_theta, "k_x": self.k_x}))
-        return tuple(out)
+        return tuple(self.effects) + tuple(self.sensor)
 
 
-def split_effects(effects) -> tuple[tuple[Effect, ...], dict]:
-    """Physics effects and the sensor model of a list of effects."""
-    physics, sensor = [], {"tau_theta": 0.0, "tau_x": 0.0, "k_theta": 1.0, "k_x": 1.0}
-    for e in effects:
-        if e.name in SENSOR_EFFECTS:
-            sensor.update(e.params)
-        else:
-            physics.append(e)
-    return tuple(physics), sensor
+def _prefix(name: str) -> str:
+    return {"sensor_delay": "tau", "sensor_gain": "k", "sensor_lowpass": "f"}[name]
+
+
+def split_effects(effects) -> tuple[tuple[Effect, ...], tuple[Effect, ...]]:
+    """(physics effects, sensor effects) of a list of effects."""
+    physics = tuple(e for e in effects if e.name not in SENSOR_EFFECTS)
+    sensor = tuple(sorted((e for e in effects if e.name in SENSOR_EFFECTS), key=lambda e: e.name))
+    return physics, sensor
 
 
 def timestep(spec: Spec, target: float, sample_rate_hz: float) -> float:
@@ -91,7 +110,7 @@ def timestep(spec: Spec, target: float, sample_rate_hz: float) -> float:
     setup = physics_setup(spec.params, spec.effects, "digital")
     limit, _ = stability_limit(setup)
     p = setup.params
-    if setup.numerics["oil_compressible"] > 0.5:
+    if setup.numerics.get("oil_compressible", 0.0) > 0.5:
         omega_oil = stiffest_oil_column(p, overshoot=1.2)
         omega_dt = 1.5 if target >= SCREEN_TIMESTEP_S else 0.5
         limit = min(limit, omega_dt / omega_oil / 0.9)
@@ -102,6 +121,43 @@ def timestep(spec: Spec, target: float, sample_rate_hz: float) -> float:
     return 1.0 / (k * sample_rate_hz)
 
 
+# ------------------------------------------------------------------ rest start
+@dataclass(frozen=True)
+class _AfterRest:
+    """A command held at its initial value for `lead` seconds, then replayed."""
+
+    command: object
+    lead: float
+
+    def __call__(self, t):
+        return self.command(np.maximum(np.asarray(t, dtype=float) - self.lead, 0.0))
+
+
+def _has_rest_command() -> bool:
+    return "rest_command" in {f.name for f in fields(Run)}
+
+
+def rest_started(run: Run) -> tuple[Run, float]:
+    """`run` started with the valve at rest at its initial command (docs/physics.md 7).
+
+    Returns the run to simulate and the time in it that is t = 0 of `run`. When the
+    simulator supports `Run(rest_command=...)` that is used (lead 0). Until then a
+    pre-roll stands in for it: the command is held at u(0) for a whole number of
+    controller periods, long enough for the rate limiter to reach it from the null
+    and the valve to settle (REST_SETTLE_S), and the pre-roll is cut off afterwards.
+    On the `valve` rig the imposed rotation is held at theta(0) instead."""
+    p = run.params
+    u0 = float(np.clip(run.command(np.zeros(1))[0], -p.full_stroke, p.full_stroke))
+    if _has_rest_command() and run.experiment == "digital":
+        return replace(run, rest_command=u0), 0.0
+    if u0 == 0.0 and not run.effects:
+        return run, 0.0        # the null is the rest state of the effect-free valve
+    approach = math.ceil(abs(u0) / p.theta_v) * p.T if run.experiment == "digital" else 0.0
+    lead = math.ceil((approach + REST_SETTLE_S) / p.T) * p.T
+    return replace(run, command=_AfterRest(run.command, lead), duration=run.duration + lead), lead
+
+
+# ------------------------------------------------------------------ replay
 @dataclass
 class Trace:
     """A replayed recording: time from the recording's start, true signals."""
@@ -125,9 +181,17 @@ class Prediction:
     dt: float
 
 
+def _measure_signal(t: np.ndarray, y: np.ndarray, s: dict) -> np.ndarray:
+    """y through the sensor model s (sim/measurement.py's law; low-pass where supported)."""
+    kwargs = {}
+    if s["f"] > 0 and "corner_hz" in inspect.signature(measured).parameters:
+        kwargs["corner_hz"] = s["f"]
+    return measured(t, y, s["tau"], s["k"], **kwargs)
+
+
 @dataclass
 class Replayer:
-    """Replays a recording set under model specs; counts every rollout."""
+    """Replays a recording set under model specs; counts every rollout and step."""
 
     recordings: list
     progress: object = None
@@ -137,17 +201,23 @@ class Replayer:
     _cache: OrderedDict = field(default_factory=OrderedDict)
 
     def _input_key(self, rec, spec: Spec):
-        return (spec.tau_theta, spec.k_theta) if rec.experiment == "valve" else None
+        if rec.experiment != "valve":
+            return None
+        s = spec.sensor_of("theta")
+        return (s["tau"], s["k"])
 
-    def _run(self, i: int, spec: Spec, dt: float) -> Run:
+    def run_for(self, i: int, spec: Spec, dt: float) -> tuple[Run, float]:
+        """The rest-started run that replays recording i under `spec`, and its lead time."""
         rec = self.recordings[i]
         t = rec.t - rec.t[0]
         if rec.experiment == "valve":
-            command = Sampled(t - spec.tau_theta, rec.theta / spec.k_theta)
+            s = spec.sensor_of("theta")
+            command = Sampled(t - s["tau"], rec.theta / s["k"])
         else:
             command = Sampled(t, rec.u)
         duration = math.ceil((t[-1] + 2 * dt) / _DURATION_QUANTUM_S) * _DURATION_QUANTUM_S
-        return Run(command, duration, spec.params, spec.effects, rec.experiment, spec.mode, dt, rec.name)
+        run = Run(command, duration, spec.params, spec.effects, rec.experiment, spec.mode, dt, rec.name)
+        return rest_started(run)
 
     def predict(self, specs: list[Spec], indices: list[int], dt_target: float = DEFAULT_TIMESTEP_S
                 ) -> list[list[Prediction | None]]:
@@ -173,7 +243,7 @@ class Replayer:
             for i in indices:
                 key = keys[s, i]
                 trace = self._cache.get(key) if key is not None else None
-                if key is not None and trace is not None:
+                if trace is not None:
                     self._cache.move_to_end(key)
                 row.append(None if trace is None else self._measure(i, spec, trace))
             out.append(row)
@@ -182,25 +252,28 @@ class Replayer:
 
     def _measure(self, i: int, spec: Spec, tr: Trace) -> Prediction:
         rec = self.recordings[i]
-        x = measured(tr.t, tr.x_true, spec.tau_x, spec.k_x)
+        x = _measure_signal(tr.t, tr.x_true, spec.sensor_of("x"))
         if rec.experiment == "valve":
             theta = tr.theta_true            # imposed; the recorded theta is the input
         else:
-            theta = measured(tr.t, tr.theta_true, spec.tau_theta, spec.k_theta)
+            theta = _measure_signal(tr.t, tr.theta_true, spec.sensor_of("theta"))
         return Prediction(tr.t, theta, x, tr.theta_true, tr.slips, tr.dt)
 
     def _simulate(self, todo: OrderedDict) -> None:
         items = list(todo.items())
-        runs = [self._run(i, spec, dt) for _, (i, spec, dt) in items]
-        results = self._bisect(runs)
-        for (key, _), run, res in zip(items, runs, results):
+        prepared = [self.run_for(i, spec, dt) for _, (i, spec, dt) in items]
+        results = self._bisect([run for run, _ in prepared])
+        for (key, _), (run, lead), res in zip(items, prepared, results):
             self.rollouts += 1
             self.steps += int(round(run.duration / run.dt))
             if res is None:
                 self.failures += 1
                 self._cache[key] = None
-            else:
-                self._cache[key] = Trace(res.t, res.theta_true, res.x_true, res.slip_count, res.dt)
+                continue
+            k0 = int(round(lead / res.dt))
+            t = res.t[k0:] - res.t[k0]
+            slips = int(res.slips[-1] - res.slips[k0])
+            self._cache[key] = Trace(t, res.theta_true[k0:], res.x_true[k0:], slips, res.dt)
 
     def _bisect(self, runs):
         """simulate_batch raises for the whole batch when one run blows up: retry halves."""

@@ -1,21 +1,30 @@
-"""Recorded minus simulated, band-limited and aligned (noise.py says why).
+"""Recorded minus simulated: read at the recording's own times, band-limited,
+with the nuisances profiled out (noise.py and nuisance.py say why).
 
 Each recording contributes one comparison block per measured signal (theta and
 x on a `digital` recording; x only on a `valve` one, where theta is the
-imposed input). A block's residual is weighted by
+imposed input). For a model's prediction y (on the simulation grid):
 
-    w = 1 / sqrt(sigma_band^2 + (MODEL_FORM_FLOOR * RMS_recorded)^2),
+1. r = recorded - y(t_i - s) at the recording's own sample times t_i (the
+   simulation is interpolated, never the recording); irregular samples are
+   then read on a uniform grid for the spectral work (that only touches the
+   residual, whose noise spectrum is estimated the same way);
+2. r is band-limited (noise.BandLimit) and the nuisances are profiled out by
+   least squares: the offset and the recording's hum lines (nuisance.py), and
+   the common time shift s, |s| <= noise.MAX_SHIFT_S, linearised as
+   r(s) = r(0) + s y' (s is tiny against every period in the band);
+3. the block is weighted by w = 1 / sqrt(noise ms + (MODEL_FORM_FLOOR * RMS)^2),
+   the residual an honest model leaves, so that a model's score, the mean
+   over blocks of mean(w^2 r^2), is a reduced chi-square that is about 1 or
+   less when the model agrees with the data and grows with every missing
+   piece of physics. Each block counts once, whatever its length.
 
-the residual an honest model leaves (noise plus model-form floor), so the
-score of a model, the mean over blocks of mean(w^2 r^2), is a reduced
-chi-square that is about 1 or less when the model agrees with the data and
-grows with every missing piece of physics. Each block counts once, whatever
-its length, so that a small-amplitude dwell weighs as much as a full-stroke one.
+Above the band each uniformly sampled block also has a phase-free high-band
+block (highband.py) whose cost is added to the score.
 
-Above the band, each block also has a phase-free high-band block
-(highband.py) whose cost is added to the score (the score stays normalised by
-the number of time-domain blocks: for an honest model the high-band costs are
-small).
+`estimate_noise` prepares the blocks from the nominal model's residual: hum
+lines, quantization, the noise spectrum (noise.py), and which signals are
+mostly nuisance and are not compared at all.
 """
 from __future__ import annotations
 
@@ -24,62 +33,105 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .describe import RecordingInfo
+from .describe import RecordingInfo, steady_window
 from .highband import HighBand, band_powers, hf_block, high_band, noise_powers
-from .noise import MAX_SHIFT_SAMPLES, MODEL_FORM_FLOOR, BandLimit, Excess, band_limit, pooled
+from .noise import (MAX_SHIFT_S, MODEL_FORM_FLOOR, BandLimit, Excess, NoiseSpectrum, band_limit, mean_spectrum,
+                    pooled, spectral_noise_sigma, spectrum_from_segments, white_noise_sigma, white_spectrum)
+from .nuisance import (BlockNuisances, HumSearch, find_mains, hum_lines, line_basis, mostly_nuisance,
+                       quantization_step)
+
+__all__ = ["SIGNALS", "UNITS", "Target", "Block", "Evaluation", "make_targets", "evaluate", "estimate_noise",
+           "predicted_on_grid", "shift_for"]
 
 SIGNALS = ("theta", "x")
+UNITS = {"theta": "rad", "x": "m"}
+_PERIODIC_MAX_HARMONICS = 60
+_REST_SKIP_S = 0.010            # after motion the valve settles before a rest counts as noise
 
 
 @dataclass
 class Target:
-    """One recording as the comparison sees it: a uniform grid from t = 0."""
+    """One recording as the comparison sees it (times from its first sample)."""
 
     index: int
     info: RecordingInfo
-    t: np.ndarray
-    recorded: dict
-    signals: tuple
+    t: np.ndarray                      # the recording's own sample times
+    grid: np.ndarray                   # a uniform reading of them for spectral work (t itself when uniform)
+    recorded: dict                     # per measured signal, at t
+    measured: tuple                    # signals the recording measures (valve rig: x only)
     rms: dict
     band: BandLimit
-    inputs: np.ndarray | None = None            # u (digital) or imposed theta (valve) on the grid
-    sigma: dict = field(default_factory=dict)   # per-sample white-noise sigma, per signal
-    hb: HighBand | None = None                  # the high band above the comparison band
-    rec_hf: dict = field(default_factory=dict)  # recorded band powers and their dof, per signal
-    ripple_hf: dict = field(default_factory=dict)  # the nominal model's band powers, per signal
+    inputs: np.ndarray | None = None   # u (digital) or imposed theta (valve), at t
+    signals: tuple = ()                # signals compared (measured and not mostly nuisance)
+    noise: dict = field(default_factory=dict)       # signal -> NoiseSpectrum
+    nuisances: dict = field(default_factory=dict)   # signal -> BlockNuisances
+    basis: dict = field(default_factory=dict)       # signal -> (Q, R) of the band-limited nuisance basis
+    white: dict = field(default_factory=dict)       # signal -> Whitened (the noise-whitened comparison)
+    hum: dict = field(default_factory=dict)         # signal -> [line frequencies]
+    hb: HighBand | None = None
+    rec_hf: dict = field(default_factory=dict)
+    ripple_hf: dict = field(default_factory=dict)
+    noise_hf: dict = field(default_factory=dict)    # signal -> noise power per high band
+    _noise_ms: dict = field(default_factory=dict)
+
+    @property
+    def uniform(self) -> bool:
+        return self.info.uniform
 
     @property
     def sample_period(self) -> float:
-        return float(self.t[1] - self.t[0])
+        return float(self.grid[1] - self.grid[0])
+
+    def to_grid(self, v: np.ndarray) -> np.ndarray:
+        return v if self.uniform else np.interp(self.grid, self.t, v)
 
     def noise_ms(self, sig: str) -> float:
-        return (self.sigma.get(sig, 0.0) * self.band.noise_gain) ** 2
+        if sig not in self._noise_ms:
+            spec = self.noise.get(sig)
+            self._noise_ms[sig] = spec.band_ms(self.band) if spec is not None else 0.0
+        return self._noise_ms[sig]
+
+    def noise_dof(self, sig: str) -> tuple[float, float]:
+        """(dof of a band-limited mean square over the record, dof of the noise estimate)."""
+        spec = self.noise.get(sig)
+        if spec is None:
+            return 1.0, math.inf
+        return spec.dof_of_ms(float(self.grid[-1] - self.grid[0]), self.band), spec.dof
 
     def weight(self, sig: str) -> float:
-        return 1.0 / math.sqrt(self.noise_ms(sig) + (MODEL_FORM_FLOOR * self.rms[sig]) ** 2 + 1e-300)
+        """1 / sqrt(noise ms + (floor RMS)^2) of the whitened comparison."""
+        w = self.white[sig]
+        return 1.0 / math.sqrt(w.noise_ms + (MODEL_FORM_FLOOR ** 2) * w.signal_ms + 1e-300)
+
+
+@dataclass(frozen=True)
+class Whitened:
+    """The noise-whitened comparison of one block: the filter G = H sqrt(S_ref/S) on
+    the FFT grid of the record, its nuisance basis, and its noise statistics."""
+
+    gain: np.ndarray        # G on rfftfreq(m)
+    basis: np.ndarray       # orthonormal whitened nuisance basis (grid x k)
+    noise_ms: float         # S_ref * int |H|^2 df: the whitened noise's mean square
+    dof: float              # of a mean square of the whitened noise over the record
+    signal_ms: float        # mean square of the whitened recorded signal (the floor's reference)
 
 
 def make_targets(recordings, infos, controller_period_s: float) -> list[Target]:
     out = []
     for i, (rec, info) in enumerate(zip(recordings, infos)):
-        t_rel = rec.t - rec.t[0]
-        dt = float(np.median(np.diff(t_rel)))
-        n = int(math.floor(t_rel[-1] / dt + 1e-6)) + 1
-        grid = np.arange(n) * dt
-        uniform = len(grid) == len(t_rel) and np.allclose(grid, t_rel, atol=1e-3 * dt)
-        signals = ("x",) if rec.experiment == "valve" else SIGNALS
-        recorded = {}
-        for sig in signals:
-            y = getattr(rec, sig)
-            recorded[sig] = y.copy() if uniform else np.interp(grid, t_rel, y)
-        rms = {sig: float(np.sqrt(np.mean(recorded[sig] ** 2))) for sig in signals}
+        t = rec.t - rec.t[0]
+        period = 1.0 / info.sample_rate_hz
+        grid = t if info.uniform else np.arange(int(math.floor(t[-1] / period + 1e-6)) + 1) * period
+        measured = ("x",) if rec.experiment == "valve" else SIGNALS
+        recorded = {sig: np.asarray(getattr(rec, sig), dtype=float) for sig in measured}
+        rms = {sig: float(np.sqrt(np.mean(recorded[sig] ** 2))) for sig in measured}
         source = rec.theta if rec.experiment == "valve" else rec.u
-        inputs = source.copy() if uniform else np.interp(grid, t_rel, source)
-        band = band_limit(1.0 / dt, controller_period_s)
-        tg = Target(i, info, grid, recorded, signals, rms, band, inputs,
-                    hb=high_band(band.cutoff_hz, 1.0 / dt, len(grid)))
-        if tg.hb is not None:
-            tg.rec_hf = {sig: band_powers(tg.hb, recorded[sig]) for sig in signals}
+        band = band_limit(info.sample_rate_hz, controller_period_s)
+        hb = high_band(band.cutoff_hz, info.sample_rate_hz, len(grid)) if info.uniform else None
+        tg = Target(i, info, t, grid, recorded, measured, rms, band, np.asarray(source, dtype=float),
+                    signals=measured, hb=hb)
+        if hb is not None:
+            tg.rec_hf = {sig: band_powers(hb, recorded[sig]) for sig in measured}
         out.append(tg)
     return out
 
@@ -88,13 +140,16 @@ def make_targets(recordings, infos, controller_period_s: float) -> list[Target]:
 class Block:
     index: int
     signal: str
-    residual: np.ndarray     # band-limited, on the target grid
+    residual: np.ndarray     # band-limited, nuisances profiled out, on the target grid
     excess: Excess
     weight: float
+    nuisance_coef: np.ndarray | None = None     # Q^T r: the profiled offset and hum
+    whitened: np.ndarray | None = None          # the same residual, noise-whitened (tests and fits)
 
     @property
     def cost(self) -> float:
-        return self.excess.mean_square * self.weight**2
+        """Reduced chi-square of the block: whitened mean square over noise + floor."""
+        return self.excess.white_ms * self.weight**2
 
 
 @dataclass
@@ -119,11 +174,11 @@ class Evaluation:
         parts = []
         for (i, sig), b in self.blocks.items():
             k = targets[i].band.decimation
-            r = b.residual[::k]
+            r = b.whitened[::k]
             parts.append(r * (b.weight / math.sqrt(len(r))))
         for b in self.hf.values():
             parts.append(b.d * b.weight)
-        return np.concatenate(parts)
+        return np.concatenate(parts) if parts else np.zeros(0)
 
     def block_slices(self, targets: list[Target]) -> list[tuple[tuple, slice]]:
         out, start = [], 0
@@ -141,7 +196,7 @@ class Evaluation:
         return pooled(parts) if parts else None
 
     def nrmse(self) -> dict:
-        """docs/recordings.md NRMSE per signal over these recordings (band-limited, aligned)."""
+        """docs/recordings.md NRMSE per signal over these recordings (band-limited, nuisances removed)."""
         out = {}
         for sig in SIGNALS:
             p = self.pooled(sig)
@@ -162,6 +217,18 @@ class Evaluation:
         v = list(self.nrmse().values())
         return float(math.sqrt(np.mean(np.square(v)))) if v else math.nan
 
+    def nuisance_values(self, targets: list[Target], key) -> tuple[float, list]:
+        """(offset, [(frequency, amplitude, phase)]) profiled on block `key` (band-limited units)."""
+        b = self.blocks[key]
+        tg = targets[key[0]]
+        Q, R = tg.basis[key[1]]
+        coef = np.linalg.solve(R, b.nuisance_coef)
+        lines = []
+        for j, f in enumerate(tg.hum.get(key[1], [])):
+            a, c = coef[1 + 2 * j], coef[2 + 2 * j]
+            lines.append((f, float(math.hypot(a, c)), float(math.atan2(a, c))))
+        return float(coef[0]), lines
+
 
 def shift_for(target: Target, shift: float) -> float:
     """The common shift as it applies to one recording: none on the valve rig,
@@ -170,87 +237,70 @@ def shift_for(target: Target, shift: float) -> float:
 
 
 def predicted_on_grid(target: Target, pred, sig: str, shift: float) -> np.ndarray:
-    """A predicted signal read on the recording's grid at t - shift."""
-    return np.interp(target.t - shift_for(target, shift), pred.t, getattr(pred, sig))
+    """A predicted signal read at the recording's own times t - shift, then on its grid."""
+    return target.to_grid(np.interp(target.t - shift_for(target, shift), pred.t, getattr(pred, sig)))
 
 
-def _raw(target: Target, pred, sig: str, shift: float) -> np.ndarray:
+def _rows(tg: Target, pred, sig: str) -> tuple[np.ndarray, np.ndarray]:
+    """Raw residual and predicted rate, at the recording's times, on its grid."""
     y = getattr(pred, sig)
-    return target.recorded[sig] - np.interp(target.t - shift, pred.t, y)
-
-
-def _filtered(targets, preds, indices, shifts) -> dict:
-    """Band-limited residuals {(i, sig): array (len(shifts), n)}, one FFT batch per recording."""
-    out = {}
-    for i, pred in zip(indices, preds):
-        tg = targets[i]
-        own = [shift_for(tg, s) for s in shifts]
-        rows = [_raw(tg, pred, sig, s) for sig in tg.signals for s in own]
-        f = tg.band.apply(np.vstack(rows))
-        for k, sig in enumerate(tg.signals):
-            out[i, sig] = f[k * len(shifts):(k + 1) * len(shifts)]
-    return out
-
-
-def _blocks(targets, filtered, row: int) -> dict:
-    blocks = {}
-    for (i, sig), f in filtered.items():
-        tg = targets[i]
-        r = f[row]
-        n_ind = len(r) * tg.band.bandwidth_share
-        ex = Excess(float(np.mean(r**2)), tg.noise_ms(sig), tg.rms[sig] ** 2, n_ind)
-        blocks[i, sig] = Block(i, sig, r, ex, tg.weight(sig))
-    return blocks
-
-
-def _parabola_min(xs, ys, lo, hi) -> tuple[float, float]:
-    """(argmin, min) of the parabola through three points, clipped to [lo, hi]."""
-    (x0, x1, x2), (c_m, c_0, c_p) = xs, ys
-    curv = c_p + c_m - 2 * c_0
-    if curv <= 0:
-        k = int(np.argmin(ys))
-        return xs[k], ys[k]
-    h = x2 - x1
-    s = float(np.clip(x1 + 0.5 * h * (c_m - c_p) / curv, lo, hi))
-    a = curv / (2 * h * h)
-    b = (c_p - c_m) / (2 * h)
-    return s, c_0 + b * (s - x1) + a * (s - x1) ** 2
-
-
-def _shift(blocks_by_probe, probes, bound) -> float:
-    """The common time shift from the signals that agree with the model.
-
-    Per signal, the mean block cost (reduced chi-square, quadratic in s) is
-    minimised over s (parabola through the probes). The signals' optima are
-    averaged with weights 1/c_min^2: a signal the model matches (c ~ 1) sets
-    the convention shift, one with a large physical misfit (a lagging sensor,
-    a dead band) cannot drag it."""
-    signals = sorted({sig for (_, sig) in blocks_by_probe[0]})
-    num = den = 0.0
-    for sig in signals:
-        c = [float(np.mean([b.cost for (i, s), b in blocks.items() if s == sig])) for blocks in blocks_by_probe]
-        s_opt, c_min = _parabola_min(probes, c, -bound, bound)
-        w = 1.0 / max(c_min, 1e-3) ** 2
-        num += w * s_opt
-        den += w
-    return num / den if den > 0 else 0.0
+    r = tg.recorded[sig] - np.interp(tg.t, pred.t, y)
+    dy = np.gradient(y, pred.t) if len(y) > 1 else np.zeros_like(y)
+    d = np.interp(tg.t, pred.t, dy)
+    return tg.to_grid(r), tg.to_grid(d)
 
 
 def evaluate(targets: list[Target], preds: list, indices: list[int], shift: float | None = None) -> Evaluation:
     """Compare predictions with the recordings `indices`.
 
-    shift=None fits the common time shift s (|s| <= half a sample period,
-    _shift): the predictions are read at t - s."""
+    shift=None fits the common time shift s (|s| <= MAX_SHIFT_S) jointly with
+    the offsets and hum lines (generalised least squares on the whitened
+    residual); the predictions are read at t - s."""
     if any(p is None for p in preds):
         return Evaluation(0.0, {}, failed=True)
-    hf = _hf_blocks(targets, preds, indices)
-    if shift is not None:
-        return Evaluation(shift, _blocks(targets, _filtered(targets, preds, indices, [shift]), 0), hf=hf)
-    bound = MAX_SHIFT_SAMPLES * min(targets[i].sample_period for i in indices)
-    probes = (-bound, 0.0, bound)
-    filt = _filtered(targets, preds, indices, probes)
-    s = _shift([_blocks(targets, filt, k) for k in range(3)], probes, bound)
-    return Evaluation(s, _blocks(targets, _filtered(targets, preds, indices, [s]), 0), hf=hf)
+    parts = {}
+    for i, pred in zip(indices, preds):
+        tg = targets[i]
+        if not tg.signals:
+            continue
+        rows = []
+        for sig in tg.signals:
+            rows.extend(_rows(tg, pred, sig))
+        n = len(tg.grid)
+        spec, m, pad = tg.band.spectrum(np.vstack(rows))
+        H = tg.band.response(m)
+        for k, sig in enumerate(tg.signals):
+            G = tg.white[sig].gain
+            two = spec[2 * k:2 * k + 2]
+            phys = tg.band.back(two * H, m, pad, n)
+            white = tg.band.back(two * G, m, pad, n)
+            Q, _ = tg.basis[sig]
+            Qw = tg.white[sig].basis
+            c, cd = Q.T @ phys[0], Q.T @ phys[1]
+            cw, cwd = Qw.T @ white[0], Qw.T @ white[1]
+            parts[i, sig] = (phys[0] - Q @ c, c, phys[1] - Q @ cd, cd,
+                             white[0] - Qw @ cw, white[1] - Qw @ cwd)
+    if shift is None:
+        num = den = 0.0
+        for (i, sig), (_, _, _, _, rw, dw) in parts.items():
+            if targets[i].info.experiment != "digital":
+                continue
+            w2 = targets[i].weight(sig) ** 2 / len(rw)
+            num += w2 * float(rw @ dw)
+            den += w2 * float(dw @ dw)
+        shift = float(np.clip(-num / den, -MAX_SHIFT_S, MAX_SHIFT_S)) if den > 0 else 0.0
+    blocks = {}
+    for (i, sig), (r, c, d, cd, rw, dw) in parts.items():
+        tg = targets[i]
+        s = shift_for(tg, shift)
+        res = r + s * d
+        wres = rw + s * dw
+        wt = tg.white[sig]
+        n_dof, noise_dof = tg.noise_dof(sig)
+        ex = Excess(float(np.mean(res**2)), tg.noise_ms(sig), tg.rms[sig] ** 2, n_dof, noise_dof, len(res),
+                    float(np.mean(wres**2)), wt.noise_ms, wt.dof)
+        blocks[i, sig] = Block(i, sig, res, ex, tg.weight(sig), c + s * cd, wres)
+    return Evaluation(shift, blocks, hf=_hf_blocks(targets, preds, indices))
 
 
 def _hf_blocks(targets, preds, indices) -> dict:
@@ -262,23 +312,164 @@ def _hf_blocks(targets, preds, indices) -> dict:
         for sig in tg.signals:
             p_rec, dof = tg.rec_hf[sig]
             p_pred, _ = band_powers(tg.hb, np.interp(tg.t, pred.t, getattr(pred, sig)))
-            out[i, sig] = hf_block(i, sig, p_rec, dof, p_pred, noise_powers(tg.hb, tg.sigma.get(sig, 0.0)),
-                                   tg.ripple_hf[sig], tg.rms[sig])
+            out[i, sig] = hf_block(i, sig, p_rec, dof, p_pred, tg.noise_hf[sig], tg.ripple_hf[sig], tg.rms[sig])
     return out
 
 
-def estimate_noise(targets: list[Target], preds: list, indices: list[int], controller_period_s: float) -> None:
-    """Per-sample noise sigma of every block from the raw residual to the nominal
-    `preds` (the smaller of the spectral and the 4th-difference estimate, noise.py),
-    and the nominal model's own high-band powers (its PWM ripple)."""
-    from .noise import spectral_noise_sigma, white_noise_sigma
+# ------------------------------------------------------------------ nuisances and noise
+def _aperiodic(tg: Target, r: np.ndarray, full: bool = True) -> tuple | None:
+    """(the steady window's residual minus its period mean, the number of periods P,
+    the window's times); `full=False` removes only the harmonics in the comparison band."""
+    info = tg.info
+    m = steady_window(info, tg.grid)
+    tw, rw = tg.grid[m], r[m]
+    f = info.frequency_hz
+    periods = (tw[-1] - tw[0] + tg.sample_period) * f if len(tw) > 1 else 0.0
+    P = int(round(periods))
+    if P < 2 or len(rw) < 32:
+        return None
+    M = info.sample_rate_hz / f
+    if abs(M - round(M)) < 1e-6 * M and len(rw) >= P * round(M):
+        M = int(round(M))
+        seg = rw[-P * M:].reshape(P, M)
+        return (seg - seg.mean(axis=0)).ravel(), P, tw[-P * M:]
+    top = min(0.45 * info.sample_rate_hz, 1.5 * tg.band.cutoff_hz, _PERIODIC_MAX_HARMONICS * f)
+    if not full:
+        top = min(top, tg.band.cutoff_hz)
+    k = np.arange(1, int(top // f) + 1)
+    X = line_basis(tw - tw[0], k * f)
+    coef, *_ = np.linalg.lstsq(X, rw, rcond=None)
+    n_w = int(round(P * M))          # whole periods, so the harmonics sit on every P-th bin
+    return (rw - X @ coef)[-n_w:], P, tw[-n_w:]
 
+
+def _rest_segments(tg: Target, r: np.ndarray) -> list[np.ndarray]:
+    out = []
+    for a, b in tg.info.rests:
+        start = a if a <= 0.0 else a + _REST_SKIP_S
+        m = (tg.grid >= start) & (tg.grid <= b)
+        if m.sum() >= 32:
+            seg = r[m]
+            out.append(seg - np.mean(seg))
+    return out
+
+
+def _white_level(tg: Target, r: np.ndarray, controller_period_s: float) -> float:
+    d4 = white_noise_sigma(r)
+    spec = spectral_noise_sigma(r, tg.info.sample_rate_hz, 1.0 / controller_period_s)
+    return d4 if spec is None else min(d4, spec)
+
+
+def estimate_noise(targets: list[Target], preds: list, indices: list[int], controller_period_s: float) -> None:
+    """Nuisances and noise of every block from the raw residual to the nominal `preds`:
+    hum lines (searched over the set), quantization, offset, the noise spectrum
+    (noise.py), the band-limited nuisance basis, and which signals are mostly
+    nuisance; the nominal model's own high-band powers (its PWM ripple)."""
+    raw = {}
     for i, pred in zip(indices, preds):
         tg = targets[i]
-        for sig in tg.signals:
-            raw = _raw(tg, pred, sig, 0.0)
-            d4 = white_noise_sigma(raw)
-            spec = spectral_noise_sigma(raw, 1.0 / tg.sample_period, 1.0 / controller_period_s)
-            tg.sigma[sig] = d4 if spec is None else min(d4, spec)
-            if tg.hb is not None:
-                tg.ripple_hf[sig] = band_powers(tg.hb, np.interp(tg.t, pred.t, getattr(pred, sig)))[0]
+        for sig in tg.measured:
+            raw[i, sig] = _rows(tg, pred, sig)[0]
+    # 1. hum: one mains family per signal over the set, searched where the model's misfit
+    #    cannot look like a line (a periodic recording's residual minus its period mean)
+    searches = {}
+    for (i, sig), r in raw.items():
+        tg = targets[i]
+        info = tg.info
+        top = min(tg.band.cutoff_hz, 0.45 * info.sample_rate_hz)
+        ap = _aperiodic(tg, r - np.mean(r), full=False) if info.periodic else None
+        if ap is not None:
+            t_w, r_w = ap[2], ap[0]
+            excited = tuple(k * info.frequency_hz for k in range(1, int(top // info.frequency_hz) + 2))
+            searches[i, sig] = HumSearch(t_w, r_w, excited, top, exclude_neighbours=False,
+                                         record_s=float(tg.grid[-1]))
+        else:
+            searches[i, sig] = HumSearch(tg.grid, r, tuple(info.lines_hz), top)
+    mains, harmonics = {}, {}
+    for sig in SIGNALS:
+        group = [v for k, v in searches.items() if k[1] == sig]
+        if group:
+            mains[sig], harmonics[sig] = find_mains(group)
+    # 2. per block: hum lines, nuisance basis, noise-only segments
+    own, pending = {}, []
+    for (i, sig), r in raw.items():
+        tg = targets[i]
+        nz = BlockNuisances(quantization_step=quantization_step(tg.recorded[sig]))
+        lines, blocked = hum_lines(searches[i, sig], mains[sig], harmonics[sig]) if mains.get(sig) else ([], [])
+        nz.hum_not_separable = [round(f, 3) for f in blocked]
+        tg.hum[sig] = lines
+        B = line_basis(tg.grid, lines)
+        coef, *_ = np.linalg.lstsq(B, r, rcond=None)
+        clean = r - B @ coef
+        nz.offset = float(coef[0])
+        for j, f in enumerate(lines):
+            a, c = coef[1 + 2 * j], coef[2 + 2 * j]
+            nz.hum.append({"frequency_hz": round(f, 3), "amplitude": float(math.hypot(a, c)),
+                           "phase_rad": float(math.atan2(a, c))})
+        Q, R = np.linalg.qr(tg.band.apply(B.T).T)
+        tg.basis[sig] = (Q, R)
+        q = nz.quantization_step or 0.0
+        floor = 2.0 * (q * q / 12.0) / tg.info.sample_rate_hz
+        segments, source = [], ""
+        if tg.info.periodic:
+            ap = _aperiodic(tg, clean)
+            if ap is not None:
+                segments, source = [(ap[0], ap[1])], "period average"
+        rests = _rest_segments(tg, clean)
+        if rests:
+            segments += rests
+            source = "period average and rest stretches" if source else "rest stretches"
+        spec = spectrum_from_segments(segments, tg.info.sample_rate_hz, source, floor,
+                                      tg.band.cutoff_hz) if segments else None
+        if spec is not None:
+            own[i, sig] = spec
+            tg.noise[sig] = spec
+        else:
+            pending.append((i, sig, clean, floor))
+        tg.nuisances[sig] = nz
+    for i, sig, clean, floor in pending:
+        tg = targets[i]
+        donors = [s for (j, s2), s in own.items() if s2 == sig]
+        if donors:
+            spec = mean_spectrum(donors, tg.info.sample_rate_hz, f"borrowed from {len(donors)} recording(s)", floor)
+        else:
+            sigma = _white_level(tg, clean, controller_period_s)
+            spec = white_spectrum(sigma, tg.info.sample_rate_hz, "assumed white (level above the valve's response)",
+                                  floor=floor)
+        tg.noise[sig] = spec
+    # 3. the whitened comparison; mostly nuisance? noise summary; the nominal model's high-band power
+    for i, pred in zip(indices, preds):
+        tg = targets[i]
+        keep = []
+        n = len(tg.grid)
+        m = tg.band.fft_length(n)
+        for sig in tg.measured:
+            spec = tg.noise[sig]
+            G, ref = spec.whitening(tg.band, m)
+            f = np.fft.rfftfreq(m, tg.sample_period)
+            h2 = tg.band.gain2(f)
+            duration = float(tg.grid[-1] - tg.grid[0])
+            noise_ms = ref * float(np.sum(h2) * (f[1] - f[0]))
+            dof = 2.0 * duration * float(np.sum(h2)) ** 2 / float(np.sum(h2**2)) * (f[1] - f[0])
+            B = line_basis(tg.grid, tg.hum[sig])
+            sp, mm, pad = tg.band.spectrum(np.vstack([B.T, tg.to_grid(tg.recorded[sig])[None, :]]))
+            wb = tg.band.back(sp * G, mm, pad, n)
+            Qw, _ = np.linalg.qr(wb[:-1].T)
+            sig_w = wb[-1] - Qw @ (Qw.T @ wb[-1])
+            tg.white[sig] = Whitened(G, Qw, noise_ms, dof, float(np.mean(sig_w**2)))
+        for sig in tg.measured:
+            nz, spec = tg.nuisances[sig], tg.noise[sig]
+            response = np.interp(tg.t, pred.t, getattr(pred, sig))
+            hum_rms = math.sqrt(sum(0.5 * h["amplitude"] ** 2 for h in nz.hum))
+            nz.mostly_nuisance = mostly_nuisance(nz.offset, hum_rms, response, UNITS[sig])
+            colour, ratio = spec.colour(tg.band.cutoff_hz)
+            nz.noise = {"sigma_per_sample": spec.sigma_per_sample,
+                        "sigma_in_band": math.sqrt(tg.noise_ms(sig)),
+                        "spectrum": colour, "low_to_high_density_ratio": ratio, "estimated_from": spec.source}
+            if nz.mostly_nuisance is None:
+                keep.append(sig)
+        tg.signals = tuple(keep)
+        if tg.hb is not None:
+            tg.ripple_hf = {sig: band_powers(tg.hb, np.interp(tg.t, pred.t, getattr(pred, sig)))[0]
+                            for sig in tg.signals}
+            tg.noise_hf = {sig: noise_powers(tg.hb, tg.noise[sig]) for sig in tg.signals}
