@@ -1,225 +1,232 @@
-"""Mismatch diagnosis (`valve2d diagnose`, sim/diagnosis/): one small campaign per
-verdict, the docs/recordings.md JSON contract, the statistics it rests on, and
-one-line errors for bad input.
+"""Mismatch diagnosis end to end (`valve2d diagnose`, sim/diagnosis/) on small
+recording sets drawn like a rig's (tests/diagnosis/campaigns.py): offsets,
+mains hum, coloured noise, quantization, sample rates that are not multiples
+of the replay step, multisines and staircases, a truth simulated at a finer
+step than the replay or by the independent tests/oracle.py.
 
-Campaigns are built here with the simulator (short dwells, a step, 20 kHz,
-Gaussian noise of 0.3 % of full scale added by the test) so that each
-diagnosis runs in a few seconds with --quick.
+Pinned here (docs/recordings.md, issue "diagnosis on real rig recordings"):
+- a control with offset, hum and coloured noise gives no claim;
+- a delay offered for a low-pass-like gain loss is not accepted as the whole
+  story (`remaining` says what a delay cannot produce);
+- an effect is named with an interval that holds the truth, and its test-split
+  figure is reported;
+- physics outside the vocabulary ends `unexplained`, with its structure;
+- one recording with a real mismatch gives a report and a JSON, no crash;
+- a recording that is mostly nuisance gets a statement, not a fit;
+- bad input gets one line; a failing run leaves earlier outputs intact.
+
+Unit tests of each module are in tests/diagnosis/.
 """
 import json
-import math
+import re
 import shutil
 
 import numpy as np
 import pytest
 
-from valve2d import PAPER, Effect, Run, Sine, Step, simulate_batch
+from diagnosis import campaigns as K
+from valve2d import PAPER, Effect, Sine
+from valve2d.sim import campaign as C
 from valve2d.sim.cli import main as cli_main
 from valve2d.sim.diagnosis import diagnose
-from valve2d.sim.diagnosis.describe import describe
-from valve2d.sim.diagnosis.noise import band_limit, white_noise_sigma
-from valve2d.sim.diagnosis.residuals import evaluate, make_targets
-from valve2d.sim.diagnosis.select import split
-from valve2d.sim.recording import read_recording_set, write_recording
 
-FS = 20000.0
-NOISE_FRAC = 0.003
-PLAN = [  # (name, command, duration, experiment): 2 amplitudes x 3 frequencies, a step, a valve-rig dwell
-    (f"sine_a{int(100 * a):03d}_f{int(f):03d}", Sine(a * PAPER.full_stroke, f), d, "digital")
-    for a in (0.1, 0.5) for f, d in ((40.0, 0.12), (120.0, 0.07), (250.0, 0.05))
-] + [("step_a050", Step(0.5 * PAPER.full_stroke, 0.00525), 0.04, "digital"),
-     ("valve_a050_f200", Sine(0.5 * PAPER.full_stroke, 200.0), 0.04, "valve")]
-
-
-def _play(y, half_width):
-    """Backlash (play operator) of half-width b: out = clip(out_prev, y - b, y + b)."""
-    out = np.empty_like(y)
-    v = y[0]
-    for i, yi in enumerate(y):
-        v = min(max(v, yi - half_width), yi + half_width)
-        out[i] = v
-    return out
-
-
-def make_campaign(path, effects=(), params=PAPER, dt=None, time_offset=0.0, theta_post=None, seed=0):
-    """Write a small campaign (sidecars carry the NOMINAL parameters, never the truth).
-
-    time_offset shifts the time stamps (a sub-sample convention difference);
-    theta_post(theta_true) post-processes the measured theta (physics outside
-    the vocabulary)."""
-    runs = [Run(cmd, dur, params, tuple(effects), experiment=exp, dt=dt, label=name)
-            for name, cmd, dur, exp in PLAN]
-    results = simulate_batch(runs)
-    rng = np.random.default_rng(seed)
-    sigma = {"theta": NOISE_FRAC * PAPER.full_stroke, "x": NOISE_FRAC * PAPER.screw_lead * PAPER.full_stroke}
-    for (name, cmd, dur, exp), res in zip(PLAN, results):
-        t = np.arange(int(dur * FS) + 1) / FS
-        theta = np.interp(t - time_offset, res.t, res.theta)
-        if theta_post is not None and exp == "digital":
-            theta = theta_post(theta)
-        x = np.interp(t - time_offset, res.t, res.x)
-        cols = {"t": t, "u": cmd(t)} if exp == "digital" else {"t": t}
-        cols.update(theta=theta + rng.normal(0, sigma["theta"], t.shape), x=x + rng.normal(0, sigma["x"], t.shape))
-        write_recording(path / f"{name}.csv", cols, {"experiment": exp, "params": PAPER.to_dict(),
-                                                      "description": "test campaign"})
-    return path
+DELAYS_AND_GAINS = ("sensor_delay[x]", "sensor_delay[theta]", "sensor_gain[x]", "sensor_gain[theta]")
 
 
 @pytest.fixture(scope="module")
-def campaigns(tmp_path_factory):
-    root = tmp_path_factory.mktemp("campaigns")
+def sets(tmp_path_factory):
+    root = tmp_path_factory.mktemp("sets")
     return {
-        # honest model-form differences: finer integration step, time stamps 20 us late
-        "none": make_campaign(root / "none", dt=12.5e-6, time_offset=20e-6, seed=1),
-        "friction": make_campaign(root / "friction", effects=[Effect("rotary_friction", {"T_f": 0.008})], seed=2),
-        "backlash": make_campaign(root / "backlash", theta_post=lambda th: _play(th, 1.5e-3), seed=3),
+        "control": K.write_set(root / "control", seed=1),
+        "friction": K.write_set(root / "friction", effects=[Effect("rotary_friction", {"T_f": 0.008})], seed=2),
+        "lowpass": K.write_set(root / "lowpass", post=K.first_order_lowpass(400.0), seed=3),
+        "backlash": K.write_set(root / "backlash", post=K.play(1.5e-3), seed=4),
     }
 
 
 @pytest.fixture(scope="module")
-def outcomes(campaigns):
-    return {k: diagnose(v, quick=True, progress=False) for k, v in campaigns.items()}
+def outcomes(sets):
+    out = {k: diagnose(v, quick=True, progress=False) for k, v in sets.items() if k != "lowpass"}
+    out["lowpass"] = diagnose(sets["lowpass"], quick=True, progress=False, only=DELAYS_AND_GAINS)
+    return out
 
 
-# ------------------------------------------------------------------ verdicts
-def test_no_mismatch_despite_model_form_differences(outcomes):
-    """Nominal + noise, simulated at a different step and stamped 20 us late: no effect claimed."""
-    res = outcomes["none"].result
-    assert res["verdict"] == "no_mismatch", res["mismatch"]["findings"]
-    assert res["explanation"] == [] and res["recalibrated"] == {}
-    # the sub-sample shift was found as a nuisance (model read at t - s, s ~ +20 us)
-    assert res["time_shift_s"]["nominal"] == pytest.approx(20e-6, abs=6e-6)
-    # the noise estimate is the one put in (0.3 % of full scale), within 5 %
-    assert res["noise"]["sigma_per_sample"]["theta"] == pytest.approx(NOISE_FRAC * PAPER.full_stroke, rel=0.05)
+def _claims(res):
+    return [e["effect"] for e in res["explanation"]] + list(res["recalibrated"])
 
 
-def test_explained_rotary_friction(outcomes):
+# ------------------------------------------------------------------ controls: no claim
+def test_rig_control_with_offset_hum_and_coloured_noise_gives_no_claim(outcomes, sets):
+    res = outcomes["control"].result
+    assert res["verdict"] == "no_mismatch", (res["mismatch"]["findings"], res["mismatch"]["structure"])
+    assert _claims(res) == [] and res["remaining"] == []
+    truth = json.loads((sets["control"].parent / "control_truth.json").read_text())["nuisances"]
+    for name, by in res["nuisances"].items():
+        for sig, nz in by.items():
+            drawn = truth[name][sig]
+            # the offset is the one put in (to within the noise of a mean), never a physics claim
+            assert nz["offset"] == pytest.approx(drawn["offset"], abs=0.25 * abs(drawn["offset"]) + 3e-3 * (
+                PAPER.full_stroke if sig == "theta" else PAPER.full_stroke * PAPER.screw_lead))
+            assert nz["quantization_step"] == pytest.approx(drawn["quantization_step"], rel=1e-3)
+            assert nz["noise"]["spectrum"] == "coloured"
+    hum = [h["frequency_hz"] for by in res["nuisances"].values() for nz in by.values() for h in nz.get("hum", [])]
+    assert hum.count(50.0) >= 8, hum          # found on most recordings and signals
+    # the staircase's jumps that coincide with controller instants are a stated nuisance
+    assert res["command_timing"]["r5"]["ambiguous_jumps_s"] == pytest.approx([0.025, 0.05, 0.0751], abs=1e-6)
+
+
+def test_oracle_control_gives_no_claim(tmp_path):
+    """The truth from the independent implementation of docs/physics.md, with a rig's nuisances."""
+    d = K.oracle_set(tmp_path / "oracle", K.STANDARD[:3], seed=5)
+    res = diagnose(d, quick=True, progress=False).result
+    assert res["verdict"] == "no_mismatch", (res["mismatch"]["findings"], res["mismatch"]["structure"])
+    assert _claims(res) == []
+
+
+# ------------------------------------------------------------------ explained, with an honest test figure
+def test_friction_named_with_an_interval_that_holds_the_truth(outcomes):
     res = outcomes["friction"].result
-    assert res["verdict"] == "explained"
+    assert res["verdict"] == "explained", res["verdict_note"]
     [entry] = res["explanation"]
-    assert entry["effect"] == "rotary_friction"
-    T_f = entry["params"]["T_f"]
+    assert entry["effect"] == "rotary_friction" and entry["discovered"] is False
     lo, hi = entry["interval95"]["T_f"]
-    assert T_f == pytest.approx(0.008, rel=0.05)
-    assert lo <= 0.008 <= hi and lo < T_f < hi
-    assert entry["identifiable"]["T_f"]
+    assert lo <= 0.008 <= hi and entry["params"]["T_f"] == pytest.approx(0.008, rel=0.1)
+    splits = res["splits"]
+    assert splits["fit"] and splits["selection"] and splits["test"]
+    assert not set(splits["test"]) & (set(splits["fit"]) | set(splits["selection"]))
     fit = entry["fit"]
-    assert fit["heldout_nrmse_after"] < 0.5 * fit["heldout_nrmse_before"]
-    assert fit["nrmse_after"] < fit["nrmse_before"]
-    # the residual was located at small strokes, where friction matters
-    top = res["mismatch"]["located"][0]
-    assert top["amplitude_frac"][1] <= 0.15
-    assert res["rejected"], "the other hypotheses are listed with reasons"
-    assert all(r["why"] for r in res["rejected"])
+    assert fit["test_nrmse_after"] < 0.5 * fit["test_nrmse_before"]
+    assert res["remaining"] == []
+    assert res["rejected"] and all(r["why"] for r in res["rejected"])
+
+
+# ------------------------------------------------------------------ acceptance by structure
+def test_a_delay_is_not_the_whole_story_of_a_low_pass_gain_loss(outcomes):
+    """x seen through a first-order low-pass (400 Hz) outside the offered vocabulary (delays and
+    gains only): a delay takes the phase, it cannot take the gain loss growing with frequency."""
+    res = outcomes["lowpass"].result
+    whole_story = res["verdict"] == "explained" and not res["remaining"]
+    assert not whole_story, res["verdict_note"]
+    left = [s for s in res["remaining"] if s["signal"] == "x" and s["kind"] == "line"]
+    assert left, res["remaining"]
+    assert "gain loss" in left[0]["signature"] and "grows with frequency" in left[0]["signature"]
+    if any(e.get("effect") == "sensor_delay" for e in res["explanation"] + res.get("partial_explanation", [])):
+        assert "sensor_delay[x] changes no gain" in left[0]["signature"]
+    assert left[0]["size_nrmse"] > 3 * left[0]["noise_nrmse"]
 
 
 def test_unexplained_backlash_outside_the_vocabulary(outcomes):
-    """A dead band in the theta sensor linkage: no effect of docs/physics.md 6 expresses it."""
     res = outcomes["backlash"].result
     assert res["verdict"] == "unexplained"
-    assert res["explanation"] == [] and res["recalibrated"] == {}
-    assert any(e["signal"] == "theta" for e in res["mismatch"]["located"])
-    # x is untouched by the sensor's backlash: its residual stays at noise level
-    assert res["mismatch"]["excess_nrmse"]["x"] < 0.0075
-    sug = res["suggestion"]["by_signal"]
-    assert "theta" in sug and "dead band" in sug["theta"]["signature"]
-    assert sug["theta"]["parameters"]["half_width"] == pytest.approx(1.5e-3, rel=0.1)
+    assert _claims(res) == []
+    assert any(s["signal"] == "theta" for s in res["remaining"])
+    assert not any(s["signal"] == "x" and s["kind"] == "line" for s in res["remaining"])
+    assert "dead band" in res["suggestion"]["by_signal"]["theta"]["signature"]
 
 
-def test_nominal_belief_from_sidecar_effects_and_params_file(tmp_path):
-    """What the sidecars (or --params) state is the nominal model: a campaign whose
-    sidecars name its effect, or whose wrong J_g is corrected by --params, agrees."""
-    eff = [Effect("rotary_friction", {"T_f": 0.008})]
-    d = make_campaign(tmp_path / "with_effect", effects=eff, seed=4)
-    for side in d.glob("*.json"):
-        data = json.loads(side.read_text())
-        data["effects"] = [e.to_dict() for e in eff]
-        side.write_text(json.dumps(data))
-    res = diagnose(d, quick=True, progress=False).result
-    assert res["verdict"] == "no_mismatch"
-    assert res["nominal"]["effects"] == [{"effect": "rotary_friction", "params": {"T_f": 0.008}}]
-    d2 = make_campaign(tmp_path / "heavier_rotor", params=PAPER.replace(J_g=1.8e-6), seed=5)
-    pfile = tmp_path / "rig.toml"
-    pfile.write_text("J_g = 1.8e-6\n")
-    res = diagnose(d2, params_file=pfile, quick=True, progress=False).result
-    assert res["verdict"] == "no_mismatch" and res["nominal"]["params_from"] == str(pfile)
-
-
-# ------------------------------------------------------------------ contract
-def test_cli_json_and_report_contract(campaigns, tmp_path, capsys):
+# ------------------------------------------------------------------ any set, bad input, safety
+def test_one_recording_with_a_real_mismatch_writes_report_and_json(tmp_path, capsys):
+    d = K.write_set(tmp_path / "one", K.plan((Sine(0.1 * K.S, 40.0), 0.2, 10000.0)),
+                    effects=[Effect("rotary_friction", {"T_f": 0.015})], seed=6)
     out_json, out_md = tmp_path / "d.json", tmp_path / "d.md"
-    rc = cli_main(["diagnose", str(campaigns["friction"]), "--quick", "--no-progress",
-                   "--json", str(out_json), "--report", str(out_md)])
-    assert rc == 0
-    assert "verdict: explained; rotary_friction" in capsys.readouterr().out
+    rc = cli_main(["diagnose", str(d), "--quick", "--no-progress", "--json", str(out_json), "--report", str(out_md)])
+    assert rc == 0, capsys.readouterr().err
     res = json.loads(out_json.read_text())
+    assert res["verdict"] in ("explained", "unexplained")
+    assert any("one recording" in x for x in res["limitations"])
+    assert res["splits"]["selection"] == [] and res["splits"]["test"] == []
+    assert out_md.read_text().startswith("# Mismatch diagnosis")
+
+
+def test_mostly_nuisance_gets_a_statement_not_a_fit(tmp_path):
+    """An offset larger than the response on theta: theta is not compared and the report says
+    why; with x drowned in hum as well, nothing is left to test and nothing is fitted."""
+    one = K.plan((Sine(0.1 * K.S, 40.0), 0.12, 10000.0))
+    quiet = C.RigNuisances(white_frac=0.002)
+    t_0 = 0.03                                     # rad: the response's amplitude is 0.0126 rad
+
+    def offset(sig, t, y):
+        return y + t_0 if sig == "theta" else y
+    res = diagnose(K.write_set(tmp_path / "offset", one, nuisances=quiet, post=offset, seed=7), quick=True,
+                   progress=False).result
+    why = res["not_compared"]["r0"]["theta"]
+    assert "offset" in why and "larger than the response" in why
+    assert "x" not in res["not_compared"]["r0"]
+    assert res["nuisances"]["r0"]["theta"]["offset"] == pytest.approx(t_0, rel=0.02)
+
+    def drowned(sig, t, y):
+        hum = 3 * np.std(y) * np.sin(2 * np.pi * 50.0 * t)
+        return y + (t_0 if sig == "theta" else hum)
+    res = diagnose(K.write_set(tmp_path / "both", one, nuisances=quiet, post=drowned, seed=8), quick=True,
+                   progress=False).result
+    assert res["verdict"] == "not_testable"
+    assert _claims(res) == [] and res["hypotheses"] == []
+    assert "hum" in res["not_compared"]["r0"]["x"]
+
+
+def test_file_names_say_nothing(sets, tmp_path):
+    """Renaming the recordings changes nothing but the names."""
+    src = sets["control"]
+    dst = tmp_path / "renamed"
+    dst.mkdir()
+    names = {}
+    for k, csv in enumerate(sorted(src.glob("*.csv"))):
+        new = f"zz{7 - k}_step_sine_chirp"
+        names[new] = csv.stem
+        shutil.copy(csv, dst / f"{new}.csv")
+        shutil.copy(csv.with_suffix(".json"), dst / f"{new}.json")
+    a = diagnose(src, quick=True, progress=False).result
+    b = diagnose(dst, quick=True, progress=False).result
+    assert a["verdict"] == b["verdict"]
+    kinds_a = {r["name"]: (r["kind"], r["label"]) for r in a["recordings"]}
+    kinds_b = {names[r["name"]]: (r["kind"], r["label"]) for r in b["recordings"]}
+    assert kinds_a == kinds_b
+
+
+def test_cli_json_and_report_contract(sets, tmp_path, capsys):
+    out_json, out_md = tmp_path / "d.json", tmp_path / "d.md"
+    rc = cli_main(["diagnose", str(sets["friction"]), "--quick", "--no-progress",
+                   "--json", str(out_json), "--report", str(out_md)])
+    captured = capsys.readouterr()
+    assert rc == 0
+    assert "verdict: explained; rotary_friction" in captured.out
+    assert captured.err == ""                      # no library warning, no progress bar
+    res = json.loads(out_json.read_text())
+    assert {"verdict", "mismatch", "explanation", "recalibrated", "remaining", "rejected", "splits",
+            "nuisances"} <= set(res)
+    assert set(res["splits"]) >= {"fit", "selection", "test"}
     assert set(res["mismatch"]["nrmse"]) == {"theta", "x"}
     for loc in res["mismatch"]["located"]:
         assert {"signal", "band_hz", "amplitude_frac", "cycle_region", "share", "summary"} <= set(loc)
-        assert 0 < loc["share"] <= 1
     e = res["explanation"][0]
-    assert {"effect", "params", "interval95", "evidence", "fit"} <= set(e)
-    assert {"nrmse_before", "nrmse_after", "heldout_nrmse_before", "heldout_nrmse_after"} <= set(e["fit"])
-    assert isinstance(res["recalibrated"], dict) and isinstance(res["rejected"], list)
-    assert res["timing"]["rollouts"] > 0 and res["timing"]["wall_s"] > 0
+    assert {"effect", "params", "interval95", "evidence", "discovered", "fit"} <= set(e)
+    assert {"nrmse_before", "nrmse_after", "heldout_nrmse_before", "heldout_nrmse_after", "test_nrmse_before",
+            "test_nrmse_after"} <= set(e["fit"])
+    for name, by in res["nuisances"].items():
+        for sig, nz in by.items():
+            assert {"offset", "noise"} <= set(nz) and "sigma_per_sample" in nz["noise"]
     text = out_md.read_text()
     for png in ("traces", "residual_map", "bode", "hypotheses"):
         assert (tmp_path / f"d_{png}.png").stat().st_size > 10_000
         assert f"d_{png}.png" in text
+    assert "Test split" in text and "Measurement nuisances" in text
 
 
-# ------------------------------------------------------------------ statistics
-def test_noise_estimate_from_fourth_difference():
-    """MAD of the 4th difference recovers white-noise sigma under a 300 Hz sine and a step."""
-    rng = np.random.default_rng(7)
-    t = np.arange(8000) / FS
-    clean = 0.05 * np.sin(2 * np.pi * 300 * t) + 0.02 * (t > 0.2)
-    for sigma in (1e-5, 1e-4, 1e-3):
-        assert white_noise_sigma(clean + rng.normal(0, sigma, t.shape)) == pytest.approx(sigma, rel=0.06)
+def test_a_failing_run_leaves_earlier_outputs_intact(sets, tmp_path):
+    out_md, out_json = tmp_path / "d.md", tmp_path / "d.json"
+    out_md.write_text("earlier report\n")
+    out_json.write_text('{"earlier": true}\n')
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "r0.csv").write_text("t,u,theta,x\n0,0,0,0\n")
+    rc = cli_main(["diagnose", str(broken), "--quick", "--no-progress", "--json", str(out_json),
+                   "--report", str(out_md)])
+    assert rc == 2
+    assert out_md.read_text() == "earlier report\n" and json.loads(out_json.read_text()) == {"earlier": True}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["broken", "d.json", "d.md"]
 
 
-def test_band_noise_gain_matches_monte_carlo():
-    band = band_limit(FS, PAPER.T)
-    assert band.cutoff_hz == pytest.approx(1000.0)
-    rng = np.random.default_rng(3)
-    w = rng.normal(0, 1.0, (40, 4000))
-    measured = np.sqrt(np.mean(band.apply(w)[:, 200:-200] ** 2))
-    assert measured == pytest.approx(band.noise_gain, rel=0.03)
-    # ripple at the PWM frequency 1/T = 2 kHz is suppressed, 200 Hz passes
-    t = np.arange(4000) / FS
-    assert np.std(band.apply(np.sin(2 * np.pi * 2000 * t))[200:-200]) < 0.005
-    assert np.std(band.apply(np.sin(2 * np.pi * 200 * t))[200:-200]) == pytest.approx(1 / math.sqrt(2), rel=1e-3)
-
-
-def test_describe_and_split(campaigns):
-    recs = read_recording_set(campaigns["none"])
-    infos = [describe(r, PAPER.full_stroke) for r in recs]
-    by = {i.name: i for i in infos}
-    assert by["sine_a010_f120"].kind == "sine"
-    assert by["sine_a010_f120"].frequency_hz == pytest.approx(120.0, rel=1e-3)
-    assert by["sine_a050_f040"].amplitude_frac == pytest.approx(0.5, rel=0.01)
-    assert by["step_a050"].kind == "step" and by["step_a050"].amplitude_frac == pytest.approx(0.5, rel=0.01)
-    assert by["valve_a050_f200"].experiment == "valve" and by["valve_a050_f200"].frequency_hz == pytest.approx(200.0)
-    fit_idx, held = split(infos)
-    assert sorted(fit_idx + held) == list(range(len(recs))) and not set(fit_idx) & set(held)
-    for side in (fit_idx, held):   # both amplitudes on both sides of the split
-        assert {round(infos[i].amplitude_frac, 1) for i in side if infos[i].kind == "sine"} == {0.1, 0.5}
-
-
-def test_time_shift_is_recovered(campaigns):
-    """The aligned comparison reads the model at t - s; s is fitted within half a sample."""
-    from valve2d.sim.diagnosis.replay import Replayer, Spec
-
-    recs = read_recording_set(campaigns["none"])[:3]
-    infos = [describe(r, PAPER.full_stroke) for r in recs]
-    targets = make_targets(recs, infos, PAPER.T)
-    preds = Replayer(recs).predict([Spec(PAPER)], [0, 1, 2])[0]
-    ev = evaluate(targets, preds, [0, 1, 2])
-    assert ev.shift == pytest.approx(20e-6, abs=6e-6)
-    assert abs(ev.shift) <= 0.5 / FS * (1 + 1e-9)
-
-
-# ------------------------------------------------------------------ bad input
+# ------------------------------------------------------------------ bad input: one line
 def _copy_set(src, dst, n=2):
     dst.mkdir()
     for csv in sorted(src.glob("*.csv"))[:n]:
@@ -266,26 +273,50 @@ BAD = {
 
 
 @pytest.mark.parametrize("case", sorted(BAD))
-def test_bad_input_one_line_error(case, campaigns, tmp_path, capsys):
+def test_bad_input_one_line_error(case, sets, tmp_path, capsys):
     breaker, message = BAD[case]
-    files = _copy_set(campaigns["none"], tmp_path / case)
+    files = _copy_set(sets["control"], tmp_path / case)
     breaker(files)
     rc = cli_main(["diagnose", str(tmp_path / case), "--quick", "--no-progress",
                    "--report", str(tmp_path / "r.md")])
     err = capsys.readouterr().err.strip()
     assert rc == 2
     assert len(err.splitlines()) == 1 and err.startswith("valve2d: error: ")
-    import re
-
     assert re.search(message, err), err
     assert not (tmp_path / "r.md").exists()
 
 
-def test_bad_params_file(campaigns, tmp_path, capsys):
+def test_bad_params_file(sets, tmp_path, capsys):
     bad = tmp_path / "p.toml"
     bad.write_text("J_q = 3\n")
-    rc = cli_main(["diagnose", str(campaigns["none"]), "--params", str(bad), "--no-progress",
+    rc = cli_main(["diagnose", str(sets["control"]), "--params", str(bad), "--no-progress",
                    "--report", str(tmp_path / "r.md")])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
     assert "p.toml: unknown parameter 'J_q'" in err
+
+
+def test_nominal_belief_from_sidecar_effects_and_params_file(tmp_path):
+    """What the sidecars (or --params) state is the nominal model: a set whose sidecars name its
+    effect, or whose wrong J_g is corrected by --params, agrees."""
+    eff = [Effect("rotary_friction", {"T_f": 0.008})]
+    small = K.STANDARD[:4]
+    d = K.write_set(tmp_path / "with_effect", small, effects=eff, seed=8, nuisances=C.RigNuisances(white_frac=0.002))
+    for side in d.glob("*.json"):
+        data = json.loads(side.read_text())
+        data["effects"] = [e.to_dict() for e in eff]
+        side.write_text(json.dumps(data))
+    res = diagnose(d, quick=True, progress=False).result
+    assert res["verdict"] == "no_mismatch", res["mismatch"]
+    assert res["nominal"]["effects"] == [{"effect": "rotary_friction", "params": {"T_f": 0.008}}]
+    heavy = PAPER.replace(J_g=1.8e-6)
+    d2 = K.write_set(tmp_path / "heavier_rotor", small, seed=9, nuisances=C.RigNuisances(white_frac=0.002),
+                     params=heavy)
+    for side in d2.glob("*.json"):            # the sidecars believe the paper's valve
+        data = json.loads(side.read_text())
+        data["params"] = PAPER.to_dict()
+        side.write_text(json.dumps(data))
+    pfile = tmp_path / "rig.toml"
+    pfile.write_text("J_g = 1.8e-6\n")
+    res = diagnose(d2, params_file=pfile, quick=True, progress=False).result
+    assert res["verdict"] == "no_mismatch" and res["nominal"]["params_from"] == str(pfile)

@@ -13,6 +13,9 @@ from pathlib import Path
 from ..errors import Valve2dError
 
 
+__all__ = ["configure_parser", "run"]
+
+
 def configure_parser(p) -> None:
     p.add_argument("directory", metavar="DIR", help="recording set: *.csv with optional *.json sidecars")
     p.add_argument("--params", metavar="FILE",
@@ -38,9 +41,15 @@ def run(args) -> int:
         written.append(write_json(outcome.result, Path(args.json)))
     res = outcome.result
     line = f"verdict: {res['verdict']}"
+
+    def num(v):
+        return "-" if v is None else f"{v:.4g}"
     for e in res.get("explanation", []):
         line += "; " + e["effect"] + " " + ", ".join(
-            f"{k} = {v:.4g} [{e['interval95'][k][0]:.4g}, {e['interval95'][k][1]:.4g}]" for k, v in e["params"].items())
+            f"{k} = {num(v)} [{num(e['interval95'][k][0])}, {num(e['interval95'][k][1])}]"
+            for k, v in e["params"].items())
+    if res.get("remaining") and res["verdict"] == "explained":
+        line += f"; partial: {len(res['remaining'])} structure(s) remain"
     for k, v in res.get("recalibrated", {}).items():
         line += f"; recalibrate {k} = {v:.4g}"
     print(line)

@@ -17,10 +17,11 @@ import numpy as np
 
 from ..commands import Sine, Step
 from ..errors import NumericalInstability, Valve2dError
-from ..measurement import measured
 from ..simulate import Run, simulate_batch
 from .noise import MODEL_FORM_FLOOR, band_limit
-from .replay import SCREEN_TIMESTEP_S, timestep
+from .replay import SCREEN_TIMESTEP_S, measure_signal, rest_started, timestep
+
+__all__ = ["SEPARATES", "candidate_plan", "discriminate"]
 
 SEPARATES = 2.0
 
@@ -53,10 +54,11 @@ def candidate_plan(params, quick: bool = False) -> list[dict]:
     return plan
 
 
-def _measured(res, spec):
-    x = measured(res.t, res.x_true, spec.tau_x, spec.k_x)
-    theta = measured(res.t, res.theta_true, spec.tau_theta, spec.k_theta)
-    return {"theta": theta, "x": x}
+def _measured(res, spec, lead):
+    k0 = int(round(lead / res.dt))
+    t = res.t[k0:] - res.t[k0]
+    return t, {"theta": measure_signal(t, res.theta_true[k0:], spec.sensor_of("theta")),
+               "x": measure_signal(t, res.x_true[k0:], spec.sensor_of("x"))}
 
 
 def discriminate(spec_a, spec_b, noise_sigma: dict, sample_rate_hz: float, quick: bool = False,
@@ -64,12 +66,14 @@ def discriminate(spec_a, spec_b, noise_sigma: dict, sample_rate_hz: float, quick
     """Predicted difference of two models over the candidate plan, best first."""
     params = spec_a.params
     plan = candidate_plan(params, quick)
-    runs = []
+    runs, leads = [], []
     for c in plan:
         for spec in (spec_a, spec_b):
             dt = timestep(spec, SCREEN_TIMESTEP_S, sample_rate_hz)
-            runs.append(Run(c["command"], c["duration"], spec.params, spec.effects, c["experiment"],
-                            spec.mode, dt, c["label"]))
+            run, lead = rest_started(Run(c["command"], c["duration"], spec.params, spec.effects, c["experiment"],
+                                         spec.mode, dt, c["label"]))
+            runs.append(run)
+            leads.append(lead)
     progress = replayer.progress if replayer else None
     try:
         results = simulate_batch(runs, progress=progress)
@@ -90,14 +94,14 @@ def discriminate(spec_a, spec_b, noise_sigma: dict, sample_rate_hz: float, quick
         if ra is None or rb is None:
             continue
         grid = np.arange(0.0, c["duration"], 1.0 / sample_rate_hz)
-        ya, yb = _measured(ra, spec_a), _measured(rb, spec_b)
+        (ta, ya), (tb, yb) = _measured(ra, spec_a, leads[2 * n]), _measured(rb, spec_b, leads[2 * n + 1])
         best = None
         for sig in (("x",) if c["experiment"] == "valve" else ("theta", "x")):
-            a = np.interp(grid, ra.t, ya[sig])
-            b = np.interp(grid, rb.t, yb[sig])
+            a = np.interp(grid, ta, ya[sig])
+            b = np.interp(grid, tb, yb[sig])
             d = band.apply(a - b)
             rms = float(np.sqrt(np.mean(a**2)))
-            floor = math.hypot(noise_sigma.get(sig, 0.0) * band.noise_gain, MODEL_FORM_FLOOR * rms)
+            floor = math.hypot(noise_sigma.get(sig, 0.0) * band.white_noise_gain, MODEL_FORM_FLOOR * rms)
             ratio = float(np.sqrt(np.mean(d**2))) / floor if floor > 0 else 0.0
             if best is None or ratio > best[1]:
                 best = (sig, ratio, float(np.sqrt(np.mean(d**2))) / rms if rms > 0 else 0.0)

@@ -1,25 +1,36 @@
 """The diagnosis of one recording set, start to finish.
 
-1. Replay every recording on the nominal model (the sidecars' parameters, or
-   --params), with its own command, at the certified 25 us step.
-2. Estimate the noise from the data (noise.py), fit the nuisance time shift,
-   and test whether the band-limited residual exceeds noise plus the
-   model-form tolerance, per signal over the set and per recording. If not:
-   `no_mismatch`.
-3. Locate the residual (localize.py).
-4. Name it: screen, fit and judge every hypothesis on a fit / held-out split,
-   forward selection up to two (select.py); intervals (fit.py); the experiment
-   that would separate equally good explanations (discriminate.py).
-5. Verdict: `explained` when the final model passes the mismatch test on all
-   recordings, or removes at least 90 % of the held-out excess with what
-   remains under twice the set tolerance; else `unexplained`, with the
-   residual's signature and, clearly marked, data-driven suggestions.
+1. Read the set; what each recording is comes from its input (describe.py).
+   Replay every recording on the nominal model (the sidecars' parameters, or
+   --params), with its own command, started at rest at its initial command,
+   at the certified 25 us step.
+2. Estimate the nuisances (offset, hum, quantization) and the noise spectrum
+   from the data (nuisance.py, noise.py). A signal that is mostly nuisance is
+   not compared, and the report says why; if nothing is left the verdict is
+   `not_testable`.
+3. Is there a mismatch? The band-limited residual against noise plus the
+   model-form tolerance per signal over the set and per recording, and the
+   structure of the residual (structure.py). If neither finds anything:
+   `no_mismatch`. Locate the residual (localize.py).
+4. Name it: screen, fit and judge every hypothesis of the vocabulary on a
+   fit / selection split, forward selection up to two (select.py); intervals
+   (fit.py); the experiment that would separate equally good explanations
+   (discriminate.py). The test split takes no part: the improvement on it is
+   the honest figure.
+5. Verdict by structure: `explained` when the final model leaves no structure
+   the noise does not explain and improves the test split; `explained` with a
+   non-empty `remaining` (an explicitly partial explanation) when the chosen
+   effects remove at least PARTIAL_SHARE of the selection split's excess but
+   structure remains (each entry says what, where and how large, e.g. a gain
+   loss a delay cannot produce); `unexplained` otherwise (nothing accepted, too
+   little removed, or no improvement on the test split), with the residual's
+   structure and, clearly marked, data-driven suggestions.
 """
 from __future__ import annotations
 
 import math
-import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,36 +40,46 @@ from ..model import DEFAULT_TIMESTEP_S
 from ..parameters import load_parameter_file
 from ..recording import effects_of, read_recording_set
 from .describe import describe
-from .discriminate import discriminate
-from .fit import Context, evaluate_values
+from .discriminate import candidate_plan, discriminate
+from .fit import Context, evaluate_values, fit
 from .hypotheses import vocabulary
 from .localize import block_features, high_band_located, located
-from .noise import MAX_SHIFT_SAMPLES, MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE, Z_SIGNIFICANT
+from .noise import MAX_SHIFT_S, MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE, Z_SIGNIFICANT
+from .progress import Progress
 from .replay import SCREEN_TIMESTEP_S, Replayer, Spec, split_effects
 from .residuals import SIGNALS, estimate_noise, evaluate, make_targets
+from .result import Diagnosis, Explanation, FitFigures, RecordingSummary, Rejected, SplitNames, rounded
 from .select import EQUIVALENT_SHARE, MAX_EFFECTS, MIN_SHARE, PENALTY_PER_PARAMETER, run_stage, split
 from .signatures import MIN_SHARE as SIGNATURE_MIN_SHARE
 from .signatures import signatures
+from .structure import STRUCTURE_Z, remaining, residual_blocks
 
-EXPLAINED_SHARE = 0.9      # of the held-out excess score, when the rest is < 2 x SET_TOLERANCE
+__all__ = ["PARTIAL_SHARE", "Outcome", "diagnose", "mismatch_findings"]
+
+PARTIAL_SHARE = 0.5     # of the selection split's excess score, for an explicitly partial explanation
 
 
 @dataclass
 class Outcome:
-    """Everything the report needs; `result` is the JSON of docs/recordings.md."""
+    """The diagnosis (`diagnosis`, with its JSON in `result`) and what its report draws."""
 
-    result: dict
+    diagnosis: Diagnosis
     recordings: list
     infos: list
     targets: list
     nominal: Spec
     final: Spec
-    nominal_eval: object
-    final_eval: object
-    nominal_preds: list
-    final_preds: list
-    features: list
+    compared: list
+    nominal_eval: object = None
+    final_eval: object = None
+    nominal_preds: list = field(default_factory=list)
+    final_preds: list = field(default_factory=list)
+    features: list = field(default_factory=list)
     candidates: list = field(default_factory=list)
+
+    @property
+    def result(self) -> dict:
+        return self.diagnosis.to_json()
 
 
 def _common(recs, what, getter):
@@ -77,67 +98,67 @@ def mismatch_findings(ev, targets) -> list[dict]:
     for sig in SIGNALS:
         p = ev.pooled(sig)
         if p is not None and p.exceeds(SET_TOLERANCE):
-            out.append({"scope": "whole set", "signal": sig, "excess_nrmse": round(p.excess_nrmse, 5),
-                        "noise_nrmse": round(p.noise_nrmse, 5), "tolerance": SET_TOLERANCE})
+            out.append({"scope": "whole set", "signal": sig, "excess_nrmse": rounded(p.excess_nrmse),
+                        "noise_nrmse": rounded(p.noise_nrmse), "z": rounded(p.z, 3), "tolerance": SET_TOLERANCE})
     for (i, sig), b in ev.blocks.items():
         if b.excess.exceeds(RECORDING_TOLERANCE):
-            out.append({"scope": targets[i].info.name, "signal": sig,
-                        "excess_nrmse": round(b.excess.excess_nrmse, 5),
-                        "noise_nrmse": round(b.excess.noise_nrmse, 5), "tolerance": RECORDING_TOLERANCE})
+            out.append({"scope": targets[i].info.name, "signal": sig, "excess_nrmse": rounded(b.excess.excess_nrmse),
+                        "noise_nrmse": rounded(b.excess.noise_nrmse), "z": rounded(b.excess.z, 3),
+                        "tolerance": RECORDING_TOLERANCE})
     for sig in SIGNALS:
         hfs = [b for (i, s), b in ev.hf.items() if s == sig]
         ref = sum(b.reference_ms for b in hfs)
         extra = sum(b.extra_power for b in hfs)
         if ref > 0 and math.sqrt(extra / ref) > SET_TOLERANCE:
             out.append({"scope": "whole set", "signal": sig, "band": "above the comparison band",
-                        "excess_nrmse": round(math.sqrt(extra / ref), 5), "tolerance": SET_TOLERANCE})
+                        "excess_nrmse": rounded(math.sqrt(extra / ref)), "tolerance": SET_TOLERANCE})
     for (i, sig), b in ev.hf.items():
         if b.excess_nrmse > RECORDING_TOLERANCE:
             out.append({"scope": targets[i].info.name, "signal": sig, "band": "above the comparison band",
-                        "excess_nrmse": round(b.excess_nrmse, 5), "tolerance": RECORDING_TOLERANCE})
+                        "excess_nrmse": rounded(b.excess_nrmse), "tolerance": RECORDING_TOLERANCE})
     return out
 
 
-def _r(v, n=5):
-    if v is None or not isinstance(v, (int, float)) or not math.isfinite(v):
-        return None
-    return float(f"{v:.{n}g}")
-
-
 def _nrmse_dict(ev):
-    return {k: _r(v) for k, v in ev.nrmse().items()}
+    return {k: rounded(v) for k, v in ev.nrmse().items()}
 
 
-def _raw_nrmse(recs, targets, preds):
+def _raw_nrmse(targets, preds, indices):
     out = {}
     for sig in SIGNALS:
         num = den = 0.0
-        for tg, pred in zip(targets, preds):
+        for i, pred in zip(indices, preds):
+            tg = targets[i]
             if sig not in tg.signals:
                 continue
             y = np.interp(tg.t, pred.t, getattr(pred, sig))
             num += float(np.sum((tg.recorded[sig] - y) ** 2))
             den += float(np.sum(tg.recorded[sig] ** 2))
         if den > 0:
-            out[sig] = _r(math.sqrt(num / den))
+            out[sig] = rounded(math.sqrt(num / den))
     return out
 
 
-def _progress(enabled: bool, total: int):
-    from tqdm import tqdm
+def _sub(ev, indices):
+    """The part of an evaluation on some recordings (same shift)."""
+    from .residuals import Evaluation
 
-    return tqdm(total=total, unit="run", desc="valve2d diagnose", disable=not enabled, file=sys.stderr,
-                leave=False, dynamic_ncols=True)
-
-
-def _grow(bar, more: int):
-    if bar is not None and not bar.disable:
-        bar.total = bar.n + more
-        bar.refresh()
+    keep = set(indices)
+    return Evaluation(ev.shift, {k: b for k, b in ev.blocks.items() if k[0] in keep},
+                      hf={k: b for k, b in ev.hf.items() if k[0] in keep})
 
 
-def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, progress: bool = True) -> Outcome:
-    """Diagnose the recording set in `directory` (see the module docstring)."""
+def diagnose(directory, *, params_file=None, seed: int = 0, quick: bool = False, progress: bool = True,
+             only: tuple | None = None) -> Outcome:
+    """Diagnose the recording set in `directory` (see the module docstring).
+
+    `only` restricts the vocabulary to the given hypothesis keys (tests, studies)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _diagnose(directory, params_file, seed, quick, progress, only)
+
+
+def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
     clock = time.perf_counter()
     timing = {}
     recs = read_recording_set(directory)
@@ -149,144 +170,264 @@ def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, pr
     nominal_effects = _common(recs, "the effects their sidecars list", lambda r: effects_of(r))
     mode = _common(recs, "controller_mode", lambda r: r.sidecar.get("controller_mode", "pwm"))
     physics, sensor = split_effects(nominal_effects)
-    nominal = Spec(params, physics, mode=mode, **sensor)
+    nominal = Spec(params, physics, sensor, mode)
     infos = [describe(r, params.full_stroke) for r in recs]
     targets = make_targets(recs, infos, params.T)
     n = len(recs)
-    hyps = vocabulary(params, quick)
-    n_sim = sum(h.needs_simulation for h in hyps)
-    grid_n = len(hyps[0].knob.grid)
-    bar = _progress(progress, n)
-    replayer = Replayer(recs, progress=bar)
-    ctx = Context(replayer, targets, bar)
+    hyps = vocabulary(params, quick, only)
+    bar = Progress(show)
+    replayer = Replayer(recs)
+    ctx = Context(replayer, targets)
     all_idx = list(range(n))
 
-    preds = replayer.predict([nominal], all_idx, DEFAULT_TIMESTEP_S)[0]
-    for i, p in enumerate(preds):
+    ambiguous = {i: replayer.set_jumps(i, infos[i].jumps) for i in all_idx}
+    n_amb = sum(1 for v in ambiguous.values() if v)
+    replayer.progress = bar.phase("replaying the nominal model", n + 2 * n_amb)
+    if n_amb:
+        replayer.resolve_jumps(nominal, DEFAULT_TIMESTEP_S)
+    preds_all = replayer.predict([nominal], all_idx, DEFAULT_TIMESTEP_S)[0]
+    replayer.progress = None
+    for i, p in enumerate(preds_all):
         if p is None:
             raise Valve2dError(f"{recs[i].path}: the nominal model cannot be simulated on this recording "
                                f"(numerically unstable with these parameters)")
-    estimate_noise(targets, preds, all_idx, params.T)
-    ev_nom = evaluate(targets, preds, all_idx)
+    estimate_noise(targets, preds_all, all_idx, params.T)
+    timing["nominal_s"] = round(time.perf_counter() - clock, 2)
+    compared = [i for i in all_idx if targets[i].signals]
+    not_compared = {}
+    for tg in targets:
+        for sig in tg.measured:
+            why = tg.nuisances[sig].mostly_nuisance
+            if why:
+                not_compared.setdefault(tg.info.name, {})[sig] = f"mostly nuisance: {why}"
+    nuisances = {tg.info.name: dict(tg.nuisances) for tg in targets}
+    diag = Diagnosis("not_testable", nuisances=nuisances, not_compared=not_compared)
+    diag.command_timing = {recs[i].name: {"ambiguous_jumps_s": [rounded(float(recs[i].t[j] - recs[i].t[0]))
+                                                                for j in ambiguous[i]],
+                                          "controller_read": ["new value" if e else "old value"
+                                                              for e in replayer.jumps[i][1]]}
+                           for i in all_idx if ambiguous[i]}
+    _describe_common(diag, targets, nominal, source, mode, preds_all, all_idx)
+    limitations = _limitations(infos, compared, targets)
+    if not compared:
+        diag.verdict_note = ("no recording can be compared with the model: every signal is mostly nuisance "
+                             "(see not_compared); nothing was fitted")
+        diag.limitations = limitations
+        bar.close()
+        return _finish(diag, clock, timing, replayer, quick, recs, infos, targets, nominal, compared, None)
+
+    preds = [preds_all[i] for i in compared]
+    ev_nom = evaluate(targets, preds, compared)
     findings = mismatch_findings(ev_nom, targets)
-    features = block_features(targets, ev_nom, preds, all_idx, params)
-    flagged = {f["signal"] for f in findings if not f.get("band")}
-    loc, overview = located([f for f in features if f.significant and f.signal in flagged]) if findings else ([], {})
+    structure_nom = remaining(residual_blocks(targets, ev_nom, preds, compared))
+    features = block_features(targets, ev_nom, preds, compared, params)
+    flagged = {f["signal"] for f in findings if not f.get("band")} | {s.signal for s in structure_nom}
+    loc, overview = located([f for f in features if f.significant and f.signal in flagged]) if flagged else ([], {})
     if any(f.get("band") for f in findings):
         loc = high_band_located(ev_nom, targets) + loc
-    timing["nominal_s"] = time.perf_counter() - clock
-
-    sig_med = {sig: float(np.median([tg.sigma[sig] for tg in targets if sig in tg.sigma]))
-               for sig in SIGNALS if any(sig in tg.sigma for tg in targets)}
-    result = {
-        "verdict": "no_mismatch",
-        "mismatch": {
-            "nrmse": _nrmse_dict(ev_nom),
-            "located": loc,
-            "excess_nrmse": {k: _r(v) for k, v in ev_nom.excess_nrmse().items()},
-            "nrmse_raw": _raw_nrmse(recs, targets, preds),
-            "findings": findings,
-            "overview": overview,
-        },
-        "explanation": [],
-        "recalibrated": {},
-        "rejected": [],
-    }
-    final, final_preds, final_eval = nominal, preds, ev_nom
-    candidates, chosen = [], []
-    if findings:
-        fit_idx, held_idx = split(infos)
-        dt = DEFAULT_TIMESTEP_S
-        nom_fit = evaluate_values(ctx, nominal, [], [[]], fit_idx, dt)[0]
-        nom_held = evaluate_values(ctx, nominal, [], [[]], held_idx, dt, shift=nom_fit.shift)[0]
-        rng = np.random.default_rng(seed)
-        base_fit, base_held = nom_fit.score, nom_held.score
-        before_all, before_held, before_features = ev_nom, nom_held, features
-        prior = []
-        stage_log = []
-        for stage in range(MAX_EFFECTS):
-            t_stage = time.perf_counter()
-            taken = {h.key for c, _ in chosen for h in c.fit.hypotheses}
-            remaining = [h for h in hyps if h.key not in taken]
-            if candidates:   # a further effect must have helped on its own in the first screen
-                helped = {s.hypothesis.key for s in candidates[0][1] if s.gain > 0}
-                remaining = [h for h in remaining if h.key in helped or not h.needs_simulation]
-            n_refine = (2 if quick else 3) + 4
-            _grow(bar, len(fit_idx) * (n_sim * grid_n + 1) + n_refine * len(fit_idx) * (4 if quick else 8)
-                  + n_refine * len(held_idx) + n)
-            earlier = {c.fit.hypotheses[-1].key: c.fit.values[-1] for _, _, js in candidates for c in js}
-            screened, judged = run_stage(ctx, nominal, prior, remaining, fit_idx, held_idx, quick, stage,
-                                         base_fit, base_held, dt, rng, earlier)
-            candidates.append((stage, screened, judged))
-            accepted = [c for c in judged if c.accepted]
-            stage_log.append(time.perf_counter() - t_stage)
-            if not accepted:
-                break
-            best = accepted[0]
-            alts = [c for c in accepted[1:] if c.gain >= (1.0 - EQUIVALENT_SHARE) * best.gain]
-            stage_preds = replayer.predict([best.fit.spec], all_idx, dt)[0]
-            stage_all = evaluate(targets, stage_preds, all_idx)
-            chosen.append((best, {"alternatives": alts, "before_all": before_all, "after_all": stage_all,
-                                  "before_features": before_features,
-                                  "before_held": before_held, "stage": stage}))
-            final, final_preds, final_eval = best.fit.spec, stage_preds, stage_all
-            if not mismatch_findings(stage_all, targets):
-                break
-            prior = list(zip(best.fit.hypotheses, best.fit.values))
-            base_fit, base_held = best.fit.score, best.heldout_score
-            before_all, before_held = stage_all, best.heldout_eval
-            before_features = block_features(targets, stage_all, stage_preds, all_idx, params)
-        timing["stages_s"] = [round(v, 2) for v in stage_log]
-        _verdict(result, chosen, nom_held, final_eval, targets, features, infos, candidates, recs)
-        result["split"] = {"fit": [recs[i].name for i in fit_idx], "heldout": [recs[i].name for i in held_idx]}
-        result["scores"] = {"nominal_fit": _r(nom_fit.score), "nominal_heldout": _r(nom_held.score)}
-        t_disc = time.perf_counter()
-        fs = float(np.median([inf.sample_rate_hz for inf in infos]))
-        disc = []
-        for best, info in chosen:
-            for alt in info["alternatives"][: (1 if quick else 2)]:
-                _grow(bar, 2 * 50)
-                d = discriminate(best.fit.spec, alt.fit.spec, sig_med, fs, quick, replayer)
-                disc.append({"between": [best.key, alt.key], **d})
-        if disc:
-            result["discriminating_experiment"] = disc
-        timing["discriminate_s"] = round(time.perf_counter() - t_disc, 2)
-        if result["verdict"] == "unexplained":
-            mins = [inf.frequency_hz for inf in infos if inf.kind == "sine" and inf.frequency_hz]
-            sug = {}
-            for sig in SIGNALS:
-                s = signatures(targets, ev_nom, preds, all_idx, sig, min(mins) if mins else None)
-                if s and s[0]["share"] >= SIGNATURE_MIN_SHARE:
-                    sug[sig] = s[0]
-            result["suggestion"] = {
-                "note": "data-driven, outside the vocabulary of docs/physics.md section 6: a shape fitted to the "
-                        "residual, not a physics claim",
-                "by_signal": sug}
-    if bar is not None:
+    diag.mismatch = {"nrmse": _nrmse_dict(ev_nom), "located": loc,
+                     "excess_nrmse": {k: rounded(v) for k, v in ev_nom.excess_nrmse().items()},
+                     "nrmse_raw": _raw_nrmse(targets, preds, compared), "findings": findings,
+                     "structure": [s.to_json() for s in structure_nom], "overview": overview}
+    diag.time_shift_s = {"nominal": rounded(ev_nom.shift), "final": rounded(ev_nom.shift)}
+    outcome = Outcome(diag, recs, infos, targets, nominal, nominal, compared, ev_nom, ev_nom, preds, preds,
+                      features)
+    if not (findings or structure_nom):
+        diag.verdict = "no_mismatch"
+        diag.verdict_note = ("the nominal model agrees with every compared recording within noise, nuisances and "
+                             "the model-form tolerance, and leaves no structure in the residual")
+        diag.limitations = limitations
         bar.close()
-    result["noise"] = {
-        "method": "MAD of the 4th difference of the raw residual (per sample, white)",
-        "sigma_per_sample": {k: _r(v) for k, v in sig_med.items()},
-        "sigma_in_band": {k: _r(v * targets[0].band.noise_gain) for k, v in sig_med.items()},
-        "by_recording": {tg.info.name: {k: _r(v) for k, v in tg.sigma.items()} for tg in targets},
-    }
-    result["thresholds"] = {
-        "band_hz": [0.0, _r(targets[0].band.cutoff_hz)], "model_form_floor": MODEL_FORM_FLOOR,
-        "set_tolerance": SET_TOLERANCE, "recording_tolerance": RECORDING_TOLERANCE,
-        "z_significant": Z_SIGNIFICANT,
-        "max_time_shift_s": _r(MAX_SHIFT_SAMPLES * targets[0].sample_period),
-        "penalty_per_parameter": PENALTY_PER_PARAMETER, "min_share": list(MIN_SHARE),
-        "explained_share": EXPLAINED_SHARE}
-    result["time_shift_s"] = {"nominal": _r(ev_nom.shift), "final": _r(final_eval.shift)}
-    result["nominal"] = {"params_from": source, "effects": [e.to_dict() for e in nominal.all_effects()],
-                         "controller_mode": mode,
-                         "slips": {recs[i].name: p.slips for i, p in enumerate(preds) if p.slips}}
-    result["recordings"] = [
-        {"name": inf.name, "label": inf.label, "kind": inf.kind, "experiment": inf.experiment,
-         "amplitude_frac": _r(inf.amplitude_frac, 4), "frequency_hz": inf.frequency_hz,
-         "nrmse_nominal": {sig: _r(ev_nom.blocks[i, sig].excess.nrmse) for sig in targets[i].signals},
-         "nrmse_final": {sig: _r(final_eval.blocks[i, sig].excess.nrmse) for sig in targets[i].signals}}
-        for i, inf in enumerate(infos)]
+        return _finish(diag, clock, timing, replayer, quick, recs, infos, targets, nominal, compared, outcome)
+
+    # ------------------------------------------------------------------ naming it
+    sp = split([infos[i] for i in compared])
+    fit_idx = [compared[k] for k in sp.fit]
+    sel_idx = [compared[k] for k in sp.selection]
+    test_idx = [compared[k] for k in sp.test]
+    judge_idx = sel_idx or fit_idx
+    held_idx = sorted(sel_idx + test_idx)
+    notes = []
+    if not sel_idx:
+        notes.append("one recording: hypotheses were fitted and judged on it alone (in-sample); nothing could "
+                     "be checked on a recording that took no part")
+    if not test_idx:
+        notes.append("no test split: the set is too small for a third part; the improvement is not confirmed on "
+                     "recordings that took no part in any choice")
+    diag.splits = SplitNames(tuple(recs[i].name for i in fit_idx), tuple(recs[i].name for i in sel_idx),
+                             tuple(recs[i].name for i in test_idx), tuple(notes))
+    limitations += notes
+    dt = DEFAULT_TIMESTEP_S
+    nom_fit = evaluate_values(ctx, nominal, [], [[]], fit_idx, dt)[0]
+    nom_judge = evaluate_values(ctx, nominal, [], [[]], judge_idx, dt, shift=nom_fit.shift)[0]
+    rng = np.random.default_rng(seed)
+    base_fit, base_judge = nom_fit.score, nom_judge.score
+    before_all, before_judge, before_features = ev_nom, nom_judge, features
+    prior, stage_log, candidates, chosen = [], [], [], []
+    final, final_preds, final_eval, final_structure = nominal, preds, ev_nom, structure_nom
+    for stage in range(MAX_EFFECTS):
+        t_stage = time.perf_counter()
+        taken = {h.key for c, _ in chosen for h in c.fit.hypotheses}
+        names = {h.name for c, _ in chosen for h in c.fit.hypotheses}
+        pool = [h for h in hyps if h.key not in taken and not (set(h.excludes) & names)]
+        if candidates:   # a further effect must have helped on its own in the first screen
+            helped = {s.hypothesis.key for s in candidates[0][1] if s.gain > 0}
+            pool = [h for h in pool if h.key in helped or not h.needs_simulation]
+        ctx.progress = bar.phase(f"stage {stage + 1}, screening hypotheses", len(pool), "hypothesis")
+
+        def refining(k, stage=stage):
+            ctx.progress = bar.phase(f"stage {stage + 1}, fitting candidates", k, "candidate")
+
+        earlier = {c.new.key: c.fit.values[len(c.fit.hypotheses) - 1 - len(c.new.companions)]
+                   for _, _, js in candidates for c in js}
+        screened, judged = run_stage(ctx, nominal, prior=prior, hyps=pool, fit_idx=fit_idx, judge_idx=judge_idx,
+                                     quick=quick, stage=stage, base_fit_score=base_fit, base_judge_score=base_judge,
+                                     dt=dt, rng=rng, earlier=earlier, on_refine=refining)
+        ctx.progress = None
+        candidates.append((stage, screened, judged))
+        accepted = [c for c in judged if c.accepted]
+        stage_log.append(round(time.perf_counter() - t_stage, 2))
+        if not accepted:
+            break
+        best = accepted[0]
+        alts = [c for c in accepted[1:] if c.gain >= (1.0 - EQUIVALENT_SHARE) * best.gain]
+        stage_preds = replayer.predict([best.fit.spec], compared, dt)[0]
+        stage_all = evaluate(targets, stage_preds, compared)
+        stage_structure = remaining(residual_blocks(targets, stage_all, stage_preds, compared))
+        chosen.append((best, {"alternatives": alts, "before_all": before_all, "after_all": stage_all,
+                              "after_preds": stage_preds,
+                              "before_features": before_features, "before_judge": before_judge, "stage": stage}))
+        final, final_preds, final_eval, final_structure = best.fit.spec, stage_preds, stage_all, stage_structure
+        if not stage_structure and not mismatch_findings(stage_all, targets):
+            break
+        prior = list(zip(best.fit.hypotheses, best.fit.values))
+        base_fit, base_judge = best.fit.score, best.heldout_score
+        before_all, before_judge = stage_all, best.heldout_eval
+        before_features = block_features(targets, stage_all, stage_preds, compared, params)
+    timing["stages_s"] = stage_log
+    final_fit = None
+    if chosen and sel_idx:
+        # the chosen combination refitted on the fit and selection splits together (the values
+        # and intervals reported); the test split still takes no part
+        last = chosen[-1][0]
+        ctx.progress = bar.phase("refitting the chosen model on fit + selection", 1, "fit")
+        try:
+            final_fit = fit(ctx, nominal, list(last.fit.hypotheses), [list(last.fit.values)],
+                            sorted(fit_idx + sel_idx), dt, max_nfev=10 if quick else 15)
+        except FloatingPointError:
+            final_fit = None
+        ctx.progress = None
+        if final_fit is not None:
+            final = final_fit.spec
+            final_preds = replayer.predict([final], compared, dt)[0]
+            if any(p is None for p in final_preds):
+                final_fit = None
+                final, final_preds = last.fit.spec, chosen[-1][1]["after_preds"]
+            else:
+                final_eval = evaluate(targets, final_preds, compared)
+                final_structure = remaining(residual_blocks(targets, final_eval, final_preds, compared))
+                chosen[-1][1]["after_all"] = final_eval
+    outcome.final, outcome.final_preds, outcome.final_eval = final, final_preds, final_eval
+    outcome.candidates = candidates
+    diag.time_shift_s["final"] = rounded(final_eval.shift)
+
+    # ------------------------------------------------------------------ verdict
+    test_before = _sub(ev_nom, test_idx) if test_idx else None
+    test_after = _sub(final_eval, test_idx) if test_idx else None
+    _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, structure_nom, targets,
+             test_before, test_after, held_idx, test_idx, final_fit)
+    diag.scores = {"nominal_fit": rounded(nom_fit.score), "nominal_selection": rounded(nom_judge.score)}
+    if test_before is not None:
+        diag.scores["nominal_test"] = rounded(test_before.score)
+        diag.scores["final_test"] = rounded(test_after.score)
+    t_disc = time.perf_counter()
+    fs = float(np.median([inf.sample_rate_hz for inf in infos]))
+    sig_med = {sig: float(np.median([tg.noise[sig].sigma_per_sample for tg in targets if sig in tg.noise]))
+               for sig in SIGNALS if any(sig in tg.noise for tg in targets)}
+    disc = []
+    for best, info in chosen:
+        for alt in info["alternatives"][: (1 if quick else 2)]:
+            replayer.progress = bar.phase(f"simulating experiments to tell {best.key} from {alt.key}",
+                                          2 * len(candidate_plan(params, quick)))
+            d = discriminate(best.fit.spec, alt.fit.spec, sig_med, fs, quick, replayer)
+            disc.append({"between": [best.key, alt.key], **d})
+    replayer.progress = None
+    diag.discriminating_experiment = disc
+    timing["discriminate_s"] = round(time.perf_counter() - t_disc, 2)
+    if diag.verdict == "unexplained":
+        mins = [inf.frequency_hz for inf in infos if inf.periodic]
+        sug = {}
+        for sig in SIGNALS:
+            s = signatures(targets, ev_nom, preds, compared, sig, min(mins) if mins else None)
+            if s and s[0]["share"] >= SIGNATURE_MIN_SHARE:
+                sug[sig] = s[0]
+        diag.suggestion = {
+            "note": "data-driven, outside the vocabulary of docs/physics.md section 6: a shape fitted to the "
+                    "residual, not a physics claim",
+            "by_signal": sug}
+    diag.limitations = limitations
+    bar.close()
+    return _finish(diag, clock, timing, replayer, quick, recs, infos, targets, nominal, compared, outcome,
+                   splits=(fit_idx, sel_idx, test_idx))
+
+
+def _limitations(infos, compared, targets) -> list[str]:
+    out = []
+    kinds = {inf.kind for i, inf in enumerate(infos) if i in compared}
+    if compared and not any(infos[i].periodic for i in compared):
+        out.append("no periodic recording (sine dwell or multisine): the first-harmonic gain and phase cannot be "
+                   "tested")
+    sources = {tg.noise[sig].source for tg in targets for sig in tg.signals}
+    if any(s.startswith("assumed white") for s in sources):
+        out.append("on some recordings the noise could not be separated from the model's misfit (no period "
+                   "average, rest or other recording to borrow from): it was assumed white at its level above the "
+                   "valve's response, so coloured noise there is not accounted for")
+    if not any(inf.experiment == "valve" for inf in infos):
+        out.append("no valve-rig recording (spool rotation imposed): the pilot stage is seen only through the "
+                   "stepper")
+    del kinds
+    return out
+
+
+def _describe_common(diag, targets, nominal, source, mode, preds, indices):
+    sig_noise = {}
+    for sig in SIGNALS:
+        vals = [tg.noise[sig] for tg in targets if sig in tg.noise]
+        if vals:
+            sig_noise[sig] = {"sigma_per_sample_median": rounded(float(np.median([v.sigma_per_sample for v in vals]))),
+                              "sigma_in_band_median": rounded(float(np.median(
+                                  [math.sqrt(tg.noise_ms(sig)) for tg in targets if sig in tg.noise])))}
+    diag.noise = {"method": "noise spectrum per recording and signal from the residual no model can explain "
+                            "(period average of dwells, rest stretches; borrowed from the set, or assumed white, "
+                            "where neither exists); every test weighs each frequency by its own noise density",
+                  "by_signal": sig_noise}
+    diag.thresholds = {"band_hz": [0.0, rounded(targets[0].band.cutoff_hz)], "model_form_floor": MODEL_FORM_FLOOR,
+                       "set_tolerance": SET_TOLERANCE, "recording_tolerance": RECORDING_TOLERANCE,
+                       "z_significant": Z_SIGNIFICANT, "structure_z": STRUCTURE_Z, "max_time_shift_s": MAX_SHIFT_S,
+                       "penalty_per_parameter": PENALTY_PER_PARAMETER, "min_share": list(MIN_SHARE),
+                       "partial_share": PARTIAL_SHARE}
+    diag.nominal = {"params_from": source, "effects": [e.to_dict() for e in nominal.all_effects()],
+                    "controller_mode": mode,
+                    "slips": {targets[i].info.name: p.slips for i, p in zip(indices, preds) if p.slips}}
+
+
+def _finish(diag, clock, timing, replayer, quick, recs, infos, targets, nominal, compared, outcome, splits=None):
+    split_of = {}
+    if splits:
+        for name, idx in zip(("fit", "selection", "test"), splits):
+            for i in idx:
+                split_of[i] = name
+    nom = outcome.nominal_eval if outcome else None
+    fin = outcome.final_eval if outcome else None
+    rows = []
+    for i, inf in enumerate(infos):
+        tg = targets[i]
+        rows.append(RecordingSummary(
+            inf.name, inf.label, inf.kind, inf.experiment, inf.amplitude_frac, inf.frequency_hz, inf.lines_hz,
+            inf.sample_rate_hz, inf.uniform, split_of.get(i), tuple(tg.signals),
+            {sig: nom.blocks[i, sig].excess.nrmse for sig in tg.signals if nom and (i, sig) in nom.blocks},
+            {sig: fin.blocks[i, sig].excess.nrmse for sig in tg.signals if fin and (i, sig) in fin.blocks}))
+    diag.recordings = rows
     timing["wall_s"] = round(time.perf_counter() - clock, 2)
     timing["rollouts"] = replayer.rollouts
     timing["simulated_steps"] = replayer.steps
@@ -294,20 +435,21 @@ def diagnose(directory, params_file=None, seed: int = 0, quick: bool = False, pr
     timing["screen_dt_s"] = SCREEN_TIMESTEP_S
     timing["fit_dt_s"] = DEFAULT_TIMESTEP_S
     timing["quick"] = quick
-    result["timing"] = timing
-    return Outcome(result, recs, infos, targets, nominal, final, ev_nom, final_eval, preds, final_preds,
-                   features, candidates)
+    diag.timing = timing
+    if outcome is None:
+        outcome = Outcome(diag, recs, infos, targets, nominal, nominal, compared)
+    return outcome
 
 
 # ------------------------------------------------------------------ verdict
-def _entry_params(fit_res, hyp_keys):
+def _entry_params(fit_res, keys):
     params, interval, ident, stat = {}, {}, {}, {}
     for h, v, iv, st, ok in zip(fit_res.hypotheses, fit_res.values, fit_res.interval95,
                                 fit_res.interval95_statistical, fit_res.identifiable):
-        if h.key in hyp_keys:
-            params[h.knob.name] = _r(v)
-            interval[h.knob.name] = [_r(iv[0]), _r(iv[1])]
-            stat[h.knob.name] = [_r(st[0]), _r(st[1])]
+        if h.key in keys:
+            params[h.knob.name] = v
+            interval[h.knob.name] = (iv[0], iv[1])
+            stat[h.knob.name] = (st[0], st[1])
             ident[h.knob.name] = bool(ok)
     return params, interval, ident, stat
 
@@ -350,117 +492,139 @@ def _evidence(before_all, after_all, targets, features):
     return "; ".join(parts)
 
 
-def _verdict(result, chosen, nom_held, final_eval, targets, features, infos, candidates, recs):
-    rejected = []
+def _combined(ev) -> float | None:
+    return ev.combined_nrmse() if ev is not None and ev.blocks else None
+
+
+def _cannot_produce(structure, keys) -> str:
+    """What a chosen sensor hypothesis cannot produce, for the remaining entries' words."""
+    out = []
+    if structure.kind == "line":
+        text = structure.signature
+        sig = structure.signal
+        if f"sensor_delay[{sig}]" in keys and "gain" in text and "gain within noise" not in text:
+            out.append(f"sensor_delay[{sig}] changes no gain")
+        if f"sensor_gain[{sig}]" in keys and "phase" in text and "phase within noise" not in text:
+            out.append(f"sensor_gain[{sig}] adds no phase")
+    return ("; not produced by the chosen model: " + ", ".join(out)) if out else ""
+
+
+def _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, structure_nom, targets,
+             test_before, test_after, held_idx, test_idx, final_fit=None):
     chosen_keys = {h.key for c, _ in chosen for h in c.fit.hypotheses}
-    alt_keys = {a.key for _, info in chosen for a in info["alternatives"]}
+    alt_keys = {a.new.key for _, info in chosen for a in info["alternatives"]}
+    rejected = []
     for stage, screened, judged in candidates:
         on_top = "" if stage == 0 else " (as a further effect, on top of " + \
             " + ".join(h.key for h in chosen[stage - 1][0].fit.hypotheses) + ")"
         judged_keys = set()
         for c in judged:
-            new = c.fit.hypotheses[-1]
+            new = c.new
             judged_keys.add(new.key)
             if new.key in chosen_keys or new.key in alt_keys:
                 continue
             why = c.why if not c.accepted else (
-                f"helps (held-out score {c.heldout_base:.3g} -> {c.heldout_score:.3g}) but less than the chosen one")
-            rejected.append(_rejected_entry(new, why + on_top, stage, c))
+                f"helps (selection score {c.heldout_base:.3g} -> {c.heldout_score:.3g}) but less than the chosen one")
+            rejected.append(Rejected(new.key, new.kind, new.name, why + on_top, stage + 1,
+                                     {hh.knob.name: v for hh, v in zip(c.fit.hypotheses, c.fit.values)}))
         for s in screened:
             h = s.hypothesis
             if h.key in judged_keys or h.key in chosen_keys or h.key in alt_keys:
                 continue
             if s.best_score >= s.baseline:
                 why = (f"no value on its screening grid improves the fit split "
-                       f"(score {s.baseline:.3g}, best {s.best_score:.3g} at {h.knob.name} = {s.best_value:.3g} {h.knob.unit})")
+                       f"(score {s.baseline:.3g}, best {s.best_score:.3g} at {h.knob.name} = {s.best_value:.3g} "
+                       f"{h.knob.unit})")
             else:
                 why = (f"screening: best {h.knob.name} = {s.best_value:.3g} {h.knob.unit} lowers the fit-split "
                        f"score only {s.baseline:.3g} -> {s.best_score:.3g}, not among the most promising")
-            rejected.append(_rejected_entry(h, why + on_top, stage, None))
-    result["rejected"] = rejected
+            rejected.append(Rejected(h.key, h.kind, h.name, why + on_top, stage + 1))
+    diag.rejected = rejected
     table = []
     for stage, screened, judged in candidates:
         for c in judged:
             table.append({"stage": stage + 1, "hypothesis": c.key,
-                          "params": {h.knob.name: _r(v) for h, v in zip(c.fit.hypotheses, c.fit.values)},
-                          "fit_score": _r(c.fit.score), "heldout_score": _r(c.heldout_score),
-                          "heldout_score_before": _r(c.heldout_base), "accepted": c.accepted, "why": c.why})
-    result["hypotheses"] = table
+                          "params": {h.knob.name: rounded(v) for h, v in zip(c.fit.hypotheses, c.fit.values)},
+                          "fit_score": rounded(c.fit.score), "selection_score": rounded(c.heldout_score),
+                          "selection_score_before": rounded(c.heldout_base), "accepted": c.accepted, "why": c.why})
+    diag.hypotheses = table
     if not chosen:
-        result["verdict"] = "unexplained"
+        diag.verdict = "unexplained"
+        diag.remaining = list(structure_nom)
+        diag.verdict_note = ("no hypothesis of the vocabulary (nor two together) passes the selection rule; "
+                             "the structure left in the residual is listed in `remaining`")
         return
     last, _ = chosen[-1]
-    final_findings = mismatch_findings(final_eval, targets)
-    excess0 = max(nom_held.score - 1.0, 1e-12)
+    reported = final_fit if final_fit is not None else last.fit
+    excess0 = max(nom_judge.score - 1.0, 1e-12)
     excess1 = max(last.heldout_score - 1.0, 0.0)
     removed = 1.0 - excess1 / excess0
-    small = all(v <= 2 * SET_TOLERANCE for v in final_eval.excess_nrmse().values())
-    if not final_findings:
-        verdict, note = "explained", "the final model agrees with every recording within noise and tolerance"
-    elif removed >= EXPLAINED_SHARE and small:
+    final_findings = mismatch_findings(final_eval, targets)
+    test_ok = test_before is None or test_after.score < test_before.score
+    test_words = "" if test_before is None else (
+        f"; test split (no part in any choice) score {test_before.score:.3g} -> {test_after.score:.3g}")
+    keys = {c.new.key for c, _ in chosen}
+    remaining_list = list(final_structure)
+    for k, s in enumerate(remaining_list):
+        extra = _cannot_produce(s, keys)
+        if extra:
+            from dataclasses import replace
+
+            remaining_list[k] = replace(s, signature=s.signature + extra)
+    if not final_structure and not final_findings and test_ok:
         verdict = "explained"
-        note = (f"{100 * removed:.0f} % of the held-out excess removed; what remains "
-                f"({', '.join(f'{k} {100 * v:.2f} %' for k, v in final_eval.excess_nrmse().items())}) "
-                f"is under twice the set tolerance")
+        note = "the final model leaves no structure the noise does not explain" + test_words
+    elif not test_ok:
+        verdict = "unexplained"
+        note = ("the chosen model improves the recordings it was chosen on but not the test split, which took no "
+                "part in choosing it: not claimed" + test_words)
+    elif removed >= PARTIAL_SHARE:
+        verdict = "explained"
+        note = (f"partial: the chosen model removes {100 * removed:.0f} % of the selection split's excess, but "
+                f"{len(remaining_list)} structure(s) remain that noise does not explain (see remaining)"
+                + test_words)
     else:
         verdict = "unexplained"
-        note = (f"the best combination removes {100 * removed:.0f} % of the held-out excess; a real mismatch "
-                f"remains ({len(final_findings)} finding(s))")
-    result["verdict"] = verdict
-    result["verdict_note"] = note
-    entries, recal_entries, recal = [], [], {}
+        note = (f"the best combination removes only {100 * removed:.0f} % of the selection split's excess; "
+                f"a real mismatch remains" + test_words)
+    diag.verdict, diag.verdict_note, diag.remaining = verdict, note, remaining_list
+    entries = []
     for best, info in chosen:
-        new = best.fit.hypotheses[-1]
-        params, interval, ident, stat = _entry_params(last.fit, {new.key})
-        entry = {
-            "params": params, "interval95": interval, "identifiable": ident,
-            "interval95_statistical": stat,
-            "evidence": _evidence(info["before_all"], info["after_all"], targets, info["before_features"]),
-            "fit": {"nrmse_before": _r(info["before_all"].combined_nrmse()),
-                    "nrmse_after": _r(info["after_all"].combined_nrmse()),
-                    "heldout_nrmse_before": _r(info["before_held"].combined_nrmse()),
-                    "heldout_nrmse_after": _r(best.heldout_eval.combined_nrmse()),
-                    "nrmse_by_signal_before": _nrmse_dict(info["before_all"]),
-                    "nrmse_by_signal_after": _nrmse_dict(info["after_all"]),
-                    "heldout_score_before": _r(best.heldout_base), "heldout_score_after": _r(best.heldout_score)},
-            "hypothesis": new.key,
-            "notes": [n for n in last.fit.notes if any(k in n for k in params)],
-        }
-        if info["alternatives"]:
-            entry["equally_good"] = [
-                {"hypothesis": a.key, "params": {h.knob.name: _r(v) for h, v in zip(a.fit.hypotheses, a.fit.values)},
-                 "heldout_score": _r(a.heldout_score),
-                 "note": "all values refitted under this alternative: the chosen entry's values are "
-                         "conditional on the chosen combination"} for a in info["alternatives"]]
+        new = best.new
+        own = {new.key} | {c.key for c in new.companions}
+        params, interval, ident, stat = _entry_params(reported, own)
+        before_all, after_all = info["before_all"], info["after_all"]
+        held_b = _combined(_sub(before_all, held_idx)) if held_idx else None
+        held_a = _combined(_sub(after_all, held_idx)) if held_idx else None
+        test_b = _combined(_sub(before_all, test_idx)) if test_idx else None
+        test_a = _combined(_sub(after_all, test_idx)) if test_idx else None
+        figures = FitFigures(before_all.combined_nrmse(), after_all.combined_nrmse(), held_b, held_a, test_b, test_a,
+                             before_all.nrmse(), after_all.nrmse(), best.heldout_base, best.heldout_score)
+        alts = tuple({"hypothesis": a.key,
+                      "params": {h.knob.name: rounded(v) for h, v in zip(a.fit.hypotheses, a.fit.values)},
+                      "selection_score": rounded(a.heldout_score),
+                      "note": "all values refitted under this alternative: the chosen entry's values are "
+                              "conditional on the chosen combination"} for a in info["alternatives"])
+        notes = tuple(n for n in reported.notes if any(k in n for k in params))
+        if final_fit is not None:
+            notes += ("values and intervals refitted on the fit and selection splits together",)
+        evidence = _evidence(before_all, after_all, targets, info["before_features"])
         if new.kind == "recalibration":
-            entry = {"parameter": new.name, "nominal": _r(new.knob.nominal), **entry}
-            recal_entries.append(entry)
-            recal[new.name] = params[new.name]
+            entries.append(Explanation("recalibration", new.name, new.key, params, interval, stat, ident, evidence,
+                                       figures, notes, alts, nominal=new.knob.nominal))
+            continue
+        merged = next((k for k, e in enumerate(entries) if e.kind == "effect" and e.name == new.name), None)
+        entry = Explanation("effect", new.name, new.key, params, interval, stat, ident, evidence, figures, notes, alts)
+        if merged is not None:          # sensor effect on the other signal: one entry per effect
+            e = entries[merged]
+            entries[merged] = Explanation("effect", e.name, e.hypothesis + " + " + new.key,
+                                          {**e.params, **params}, {**e.interval95, **interval},
+                                          {**e.interval95_statistical, **stat}, {**e.identifiable, **ident},
+                                          e.evidence + "; " + evidence, figures, e.notes + notes,
+                                          e.equally_good + alts)
         else:
-            entry = {"effect": new.name, **entry}
-            merged = next((e for e in entries if e["effect"] == new.name), None)
-            if merged is not None:         # sensor effect on the other signal: one entry per effect
-                for k in ("params", "interval95", "identifiable", "interval95_statistical"):
-                    merged[k].update(entry[k])
-                merged["evidence"] += "; " + entry["evidence"]
-                merged["hypothesis"] += " + " + entry["hypothesis"]
-            else:
-                entries.append(entry)
+            entries.append(entry)
     if verdict == "explained":
-        result["explanation"] = entries
-        result["recalibrated"] = recal
-        if recal_entries:
-            result["recalibration"] = recal_entries
+        diag.explanation = entries
     else:
-        result["partial_explanation"] = entries + recal_entries
-
-
-def _rejected_entry(h, why, stage, cand):
-    e = {"hypothesis": h.key, "why": why, "stage": stage + 1}
-    if h.kind == "recalibration":
-        e = {"recalibration": h.name, **e}
-    else:
-        e = {"effect": h.name, **e}
-    if cand is not None:
-        e["fitted"] = {hh.knob.name: _r(v) for hh, v in zip(cand.fit.hypotheses, cand.fit.values)}
-    return e
+        diag.partial_explanation = entries

@@ -28,9 +28,13 @@ model is also not exactly smooth in its parameters (stick-slip, PWM edges
 against integration steps): a 7-point profile of the cost along each
 parameter measures that roughness, moves the estimate to the smooth
 optimum and widens the interval by it (_profile_jitter); both parts are
-reported. A parameter whose
-interval spans more than a factor e (log knobs) or that sits on its bound is
-flagged as not identifiable; so is one correlated |rho| > 0.98 with another.
+reported. A third part is the model-form allowance: the change of the
+parameter whose effect on the fitted recordings stays within the simulator's
+certified accuracy (noise.MODEL_FORM_FLOOR) cannot be resolved whatever the
+noise (_model_form_halfwidth); it is added in quadrature, so an interval never
+claims more precision than the model has. A parameter whose interval spans
+more than a factor e (log knobs) or that sits on its bound is flagged as not
+identifiable; so is one correlated |rho| > 0.98 with another.
 """
 from __future__ import annotations
 
@@ -109,6 +113,7 @@ def _autocorr_time(r: np.ndarray, max_lag: int = 50) -> float:
 
 def fit(ctx: Context, base, hyps, starts, indices, dt, max_nfev: int = 12) -> FitResult:
     """Least-squares fit of the knobs of `hyps` (jointly) from each start; best kept."""
+    indices = list(indices)
     knobs = [h.knob for h in hyps]
     lo = np.array([k.z_bounds[0] for k in knobs])
     hi = np.array([k.z_bounds[1] for k in knobs])
@@ -196,6 +201,7 @@ def _intervals(ctx, result: FitResult, sol, knobs, lo, hi, indices, dt, jac) -> 
     sens = np.sqrt(np.maximum(np.diag(JtJ), 0.0))
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     jitter, offset = _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, float(r @ r))
+    model_form = _model_form_halfwidth(ctx, ev, J)
     if np.any(offset != 0):
         z_s = np.clip(z + offset, lo, hi)
         values = tuple(k.from_z(float(v)) for k, v in zip(knobs, z_s))
@@ -207,7 +213,7 @@ def _intervals(ctx, result: FitResult, sol, knobs, lo, hi, indices, dt, jac) -> 
     intervals, ident, stat = [], [], []
     for j, k in enumerate(knobs):
         half_stat = 1.96 * sd[j] if sens[j] > 1e-12 else math.inf
-        half = math.hypot(half_stat, jitter[j]) if math.isfinite(half_stat) else math.inf
+        half = math.hypot(half_stat, jitter[j], model_form[j]) if math.isfinite(half_stat) else math.inf
         stat.append((k.from_z(z[j] - half_stat), k.from_z(z[j] + half_stat)) if math.isfinite(half_stat)
                     else (math.nan, math.nan))
         zlo, zhi = z[j] - half, z[j] + half
@@ -236,6 +242,23 @@ def _intervals(ctx, result: FitResult, sol, knobs, lo, hi, indices, dt, jac) -> 
     result.interval95_statistical = tuple(stat)
     result.profile_jitter_z = tuple(float(v) for v in jitter)
     result.identifiable = tuple(ident)
+
+
+def _model_form_halfwidth(ctx, ev, J) -> np.ndarray:
+    """Half-width in z within which a parameter's effect on the fitted recordings stays
+    below the simulator's certified accuracy (noise.MODEL_FORM_FLOOR of each signal):
+    sqrt(sum_b c_b) / ||J_j||, c_b = (floor^2 ms_signal) w_b^2 the cost a model-form
+    error of that size adds to block b. A value that cannot be told from its
+    neighbours through model-form error is not claimed more precisely than that."""
+    from .noise import MODEL_FORM_FLOOR
+
+    allowance = 0.0
+    for (i, sig), b in ev.blocks.items():
+        w = ctx.targets[i].white[sig]
+        allowance += (MODEL_FORM_FLOOR**2) * w.signal_ms * b.weight**2
+    norms = np.sqrt(np.sum(J**2, axis=0))
+    with np.errstate(divide="ignore"):
+        return np.where(norms > 0, math.sqrt(allowance) / norms, np.inf)
 
 
 def _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, ssr0) -> tuple[np.ndarray, np.ndarray]:

@@ -32,8 +32,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .describe import harmonics, steady_window
+from .describe import steady_window
 from .residuals import predicted_on_grid
+from .noise import Z_SIGNIFICANT
+from .spectral import harmonics
 
 _REGION_HALF_WIDTH_DEG = 30.0
 _STEP_TRANSIENT_S = 0.015
@@ -117,16 +119,16 @@ def block_features(targets, ev, preds, indices, params) -> list[BlockFeatures]:
     for (i, sig), b in ev.blocks.items():
         tg = targets[i]
         info = tg.info
-        t, r = tg.t, b.residual
+        t, r = tg.grid, b.residual
         pred = pred_of[i]
         sim = predicted_on_grid(tg, pred, sig, ev.shift)
         bf = BlockFeatures(
             i, sig, info.label, info.kind, info.experiment, info.amplitude_frac, info.frequency_hz,
             b.excess.nrmse, b.excess.excess_nrmse, b.excess.noise_nrmse,
-            b.excess.exceeds(0.0), _spectral_band(t, r))
+            b.excess.z > Z_SIGNIFICANT, _spectral_band(t, r))
         rec = tg.band.apply(tg.recorded[sig])
         simf = tg.band.apply(sim)
-        if info.kind == "sine" and info.frequency_hz:
+        if info.periodic:
             f = info.frequency_hz
             m = steady_window(info, t)
             tw, rw = t[m], r[m]
@@ -152,14 +154,14 @@ def block_features(targets, ev, preds, indices, params) -> list[BlockFeatures]:
             masks = {"velocity reversals": cosv >= lim_hi, "mid-stroke": cosv <= lim_lo}
             masks["flanks"] = ~(masks["velocity reversals"] | masks["mid-stroke"])
             bf.region_shares = {k: float(np.sum(rw[mk] ** 2) / (np.sum(rw**2) + 1e-300)) for k, mk in masks.items()}
-        elif info.kind == "step":
-            t_step = _step_time(tg, info)
+        elif info.kind in ("step", "staircase") and info.jumps:
+            t_step = info.jumps[0]
             masks = {"before the step": t < t_step,
                      "step transient": (t >= t_step) & (t < t_step + _STEP_TRANSIENT_S),
                      "settled after the step": t >= t_step + _STEP_TRANSIENT_S}
             bf.region_shares = {k: float(np.sum(r[mk] ** 2) / (np.sum(r**2) + 1e-300)) for k, mk in masks.items()}
         elif info.kind == "chirp" and tg.inputs is not None:
-            fi = _instantaneous_frequency(t, tg.inputs)
+            fi = _instantaneous_frequency(t, tg.to_grid(tg.inputs))
             if fi is not None:
                 w = r**2
                 order = np.argsort(fi)
@@ -180,14 +182,6 @@ def block_features(targets, ev, preds, indices, params) -> list[BlockFeatures]:
                     bf.periodic[name] = (main, control)
         out.append(bf)
     return out
-
-
-def _step_time(tg, info):
-    y = tg.inputs
-    if y is None:
-        return info.settle_time
-    k = int(np.argmax(np.abs(np.diff(y))))
-    return float(tg.t[k + 1])
 
 
 # ---------------------------------------------------------------- aggregation

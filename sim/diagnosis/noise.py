@@ -33,10 +33,13 @@ spectrum, the comparison band and the model-form tolerances.
    band-limited below f_c = 1/(2T) (1 kHz for T = 0.5 ms, half the PWM
    frequency: the ripple at 1/T and above is where implementations
    legitimately differ; zero-phase 4th-order Butterworth magnitude applied in
-   the frequency domain), a common time shift of at most half the replay step
-   (MAX_SHIFT_S, the simulator's own time resolution; a longer delay is
-   physics, never a nuisance) is fitted and reported, and what is left must
-   exceed a model-form tolerance before it is called a mismatch:
+   the frequency domain). No time shift is fitted (MAX_SHIFT_S = 0): the
+   simulator's timing agrees with the independent tests/oracle.py to 0.6 us
+   (first-harmonic phase within 0.05 deg at 250 Hz), a rig's sample is the
+   value at its time stamp, and a delay is physics (sensor_delay, coil_lag),
+   never a nuisance: a shift of even half a step absorbed part of a friction's
+   phase lag and biased its fit. What is left must exceed a model-form
+   tolerance before it is called a mismatch:
    MODEL_FORM_FLOOR = 0.5 % of signal RMS is the accuracy to which the
    simulator is certified (dt = 25 us: <= 0.34 % NRMSE at 300 Hz; measured
    against the independent tests/oracle.py at 0.02-0.16 % on dwells of 5-100 %
@@ -59,18 +62,17 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.fft import next_fast_len
 
-from ..model import DEFAULT_TIMESTEP_S
 from .spectral import mad_sigma, psd
 
 __all__ = ["MODEL_FORM_FLOOR", "SET_TOLERANCE", "RECORDING_TOLERANCE", "Z_SIGNIFICANT", "MAX_SHIFT_S",
            "BandLimit", "band_limit", "NoiseSpectrum", "Excess", "pooled", "white_noise_sigma",
-           "spectral_noise_sigma", "spectrum_from_segments", "white_spectrum", "mean_spectrum"]
+           "spectral_noise_sigma", "spectrum_from_segments", "white_spectrum", "mean_spectrum", "extend_low"]
 
 MODEL_FORM_FLOOR = 0.005
 SET_TOLERANCE = 0.0075
 RECORDING_TOLERANCE = 0.02
 Z_SIGNIFICANT = 4.0
-MAX_SHIFT_S = 0.5 * DEFAULT_TIMESTEP_S
+MAX_SHIFT_S = 0.0
 _C84 = 70.0           # sum of squared coefficients of the 4th difference (1,4,6,4,1)
 _FILTER_ORDER = 4
 _SMOOTH_DECADE = 1.0 / 6.0
@@ -94,6 +96,12 @@ class BandLimit:
 
     def response(self, m: int) -> np.ndarray:
         return _response(m, self.sample_rate_hz, self.cutoff_hz)
+
+    @property
+    def white_noise_gain(self) -> float:
+        """sigma through the band limit / sigma per sample, for white noise."""
+        f = np.linspace(0.0, 0.5 * self.sample_rate_hz, 4001)
+        return math.sqrt(float(np.mean(self.gain2(f))))
 
     def gain2(self, f: np.ndarray) -> np.ndarray:
         """|H(f)|^2 of the filter applied (the magnitude squared of the Butterworth)."""
@@ -156,6 +164,14 @@ class NoiseSpectrum:
     source: str                 # "period average" | "rest stretches" | "borrowed" | "assumed white"
     dof: float = math.inf       # degrees of freedom of the in-band mean square it predicts
     floor: float = 0.0          # quantization floor [unit^2/Hz]
+    band_dof: tuple = ()        # degrees of freedom of the density at each of `freqs`
+
+    def dof_at(self, f: float) -> float:
+        """Degrees of freedom of the density estimate near f (inf when not estimated)."""
+        if not self.band_dof:
+            return math.inf if not math.isfinite(self.dof) else self.dof
+        k = int(np.argmin(np.abs(np.log(np.maximum(self.freqs, 1e-9)) - math.log(max(f, 1e-9)))))
+        return float(self.band_dof[k])
 
     def at(self, f) -> np.ndarray:
         f = np.asarray(f, dtype=float)
@@ -208,8 +224,6 @@ class NoiseSpectrum:
         ratio = a / b if b > 0 else math.inf
         return ("white" if 0.5 <= ratio <= 2.0 else "coloured"), ratio
 
-    def scaled(self, source: str) -> "NoiseSpectrum":
-        return NoiseSpectrum(self.freqs, self.density, self.sample_rate_hz, source, self.dof, self.floor)
 
 
 def _trapz(y: np.ndarray, x: np.ndarray) -> float:
@@ -289,7 +303,8 @@ def spectrum_from_segments(segments: list, sample_rate_hz: float, source: str,
     w = [d * width * (1.0 / (1.0 + (c / fc) ** 8)) ** 2 for d, (_, width), c in zip(dens, nus, centres)]
     den = sum(wi**2 / nu_i for wi, (nu_i, _) in zip(w, nus))
     dof = sum(w) ** 2 / den if den > 0 else 1.0
-    return NoiseSpectrum(np.array(centres), np.array(dens), sample_rate_hz, source, dof, floor)
+    return NoiseSpectrum(np.array(centres), np.array(dens), sample_rate_hz, source, dof, floor,
+                         tuple(nu_i for nu_i, _ in nus))
 
 
 def mean_spectrum(spectra: list[NoiseSpectrum], sample_rate_hz: float, source: str = "borrowed",
@@ -303,7 +318,25 @@ def mean_spectrum(spectra: list[NoiseSpectrum], sample_rate_hz: float, source: s
     f = np.geomspace(max(min(float(s.freqs[0]) for s in spectra), 0.1), top, 48)
     dens = np.mean([s.at(f) for s in spectra], axis=0)
     dof = sum(s.dof for s in spectra)
-    return NoiseSpectrum(f, dens, sample_rate_hz, source, dof, floor)
+    band_dof = tuple(float(sum(s.dof_at(fi) for s in spectra)) for fi in f)
+    return NoiseSpectrum(f, dens, sample_rate_hz, source, dof, floor, band_dof)
+
+
+def extend_low(own: NoiseSpectrum, donors: list[NoiseSpectrum]) -> NoiseSpectrum:
+    """`own` below its lowest resolved frequency completed from the set's spectra that
+    resolve lower (the same sensor): a short noise-only segment cannot see the low end
+    of a coloured spectrum, and extrapolating it flat would understate 1/f noise."""
+    low = [d for d in donors if d is not None and d is not own and float(d.freqs[0]) < 0.7 * float(own.freqs[0])]
+    if not low:
+        return own
+    lo = min(float(d.freqs[0]) for d in low)
+    f = np.geomspace(lo, 0.7 * float(own.freqs[0]), 8)
+    dens = np.mean([d.at(f) for d in low], axis=0)
+    dofs = [float(sum(d.dof_at(fi) for d in low)) for fi in f]
+    own_dof = own.band_dof if own.band_dof else tuple(own.dof for _ in own.freqs)
+    return NoiseSpectrum(np.concatenate([f, own.freqs]), np.concatenate([dens, own.density]), own.sample_rate_hz,
+                         own.source + ", below its resolution from the set", own.dof, own.floor,
+                         tuple(dofs) + tuple(own_dof))
 
 
 def white_noise_sigma(residual: np.ndarray) -> float:

@@ -36,7 +36,7 @@ from ..parameters import ValveParameters
 from ..simulate import Run, simulate_batch
 
 __all__ = ["SENSOR_EFFECTS", "SCREEN_TIMESTEP_S", "REST_SETTLE_S", "Spec", "Prediction", "Replayer",
-           "rest_started", "split_effects", "timestep"]
+           "RecordedCommand", "ambiguous_jumps", "measure_signal", "rest_started", "split_effects", "timestep"]
 
 SENSOR_EFFECTS = tuple(n for n in ("sensor_delay", "sensor_gain", "sensor_lowpass") if n in VOCABULARY)
 SCREEN_TIMESTEP_S = 50e-6       # coarse screening step: 0.4 % NRMSE vs 10 us at 300 Hz (measured)
@@ -157,6 +157,78 @@ def rest_started(run: Run) -> tuple[Run, float]:
     return replace(run, command=_AfterRest(run.command, lead), duration=run.duration + lead), lead
 
 
+# ------------------------------------------------------------------ the recorded command
+@dataclass(frozen=True)
+class RecordedCommand:
+    """A recorded input u(t_i) as the valve's controller saw it.
+
+    Between samples: cubic Hermite interpolation with Catmull-Rom slopes (exact at
+    the samples, third-order accurate on a smooth command, where linear
+    interpolation loses (w h)^2/8 of a sine's amplitude between samples: 0.6 % at
+    250 Hz sampled at 7.3 kHz). Across a jump (describe.py) the command is a step,
+    and the slopes next to it are one-sided, so a jump never rings. Where a
+    controller instant k T falls inside the sample interval that holds a jump, the
+    recording cannot say whether the controller read the old or the new value:
+    `early[j]` says which (the new value right after the sample before the jump,
+    or only from the sample that shows it); the replay decides it on the nominal
+    model (Replayer.resolve_jumps), a nuisance of at most one controller period."""
+
+    t: np.ndarray
+    u: np.ndarray
+    jumps: tuple = ()           # sample index i of each jump (between i-1 and i)
+    early: tuple = ()           # per jump: True = the new value right after t[i-1]
+
+    def __call__(self, x):
+        x = np.asarray(x, dtype=float)
+        t, u = self.t, self.u
+        n = len(t)
+        if n < 3:
+            return np.interp(x, t, u)
+        m = _slopes(t, u, self.jumps)
+        j = np.clip(np.searchsorted(t, x, side="right") - 1, 0, n - 2)
+        h = t[j + 1] - t[j]
+        s = np.clip((x - t[j]) / h, 0.0, 1.0)
+        h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+        out = h00 * u[j] + h10 * h * m[j] + h01 * u[j + 1] + h11 * h * m[j + 1]
+        for k, i in enumerate(self.jumps):
+            inside = (x > t[i - 1]) & (x < t[i])
+            early = self.early[k] if k < len(self.early) else False
+            out[inside] = u[i] if early else u[i - 1]
+        out = np.where(x <= t[0], u[0], out)
+        return np.where(x >= t[-1], u[-1], out)
+
+
+def _slopes(t, u, jumps) -> np.ndarray:
+    m = np.empty_like(u)
+    m[1:-1] = (u[2:] - u[:-2]) / (t[2:] - t[:-2])
+    m[0] = (u[1] - u[0]) / (t[1] - t[0])
+    m[-1] = (u[-1] - u[-2]) / (t[-1] - t[-2])
+    for i in jumps:                       # one-sided next to a jump; flat across it
+        if i - 2 >= 0:
+            m[i - 1] = (u[i - 1] - u[i - 2]) / (t[i - 1] - t[i - 2])
+        else:
+            m[i - 1] = 0.0
+        if i + 1 < len(u):
+            m[i] = (u[i + 1] - u[i]) / (t[i + 1] - t[i])
+        else:
+            m[i] = 0.0
+    return m
+
+
+def ambiguous_jumps(t: np.ndarray, jump_times: tuple, period: float) -> tuple:
+    """Sample indices of the jumps whose sample interval holds a controller instant k T."""
+    out = []
+    for tj in jump_times:
+        i = int(np.searchsorted(t, tj - 1e-12))
+        if i <= 0 or i >= len(t):
+            continue
+        a, b = t[i - 1], t[i]
+        k = math.floor(b / period + 1e-9)
+        if k * period > a - 1e-12 * period:
+            out.append(i)
+    return tuple(out)
+
+
 # ------------------------------------------------------------------ replay
 @dataclass
 class Trace:
@@ -181,7 +253,7 @@ class Prediction:
     dt: float
 
 
-def _measure_signal(t: np.ndarray, y: np.ndarray, s: dict) -> np.ndarray:
+def measure_signal(t: np.ndarray, y: np.ndarray, s: dict) -> np.ndarray:
     """y through the sensor model s (sim/measurement.py's law; low-pass where supported)."""
     kwargs = {}
     if s["f"] > 0 and "corner_hz" in inspect.signature(measured).parameters:
@@ -198,6 +270,7 @@ class Replayer:
     rollouts: int = 0
     steps: int = 0
     failures: int = 0
+    jumps: dict = field(default_factory=dict)        # recording -> (ambiguous jump indices, early flags)
     _cache: OrderedDict = field(default_factory=OrderedDict)
 
     def _input_key(self, rec, spec: Spec):
@@ -214,10 +287,65 @@ class Replayer:
             s = spec.sensor_of("theta")
             command = Sampled(t - s["tau"], rec.theta / s["k"])
         else:
-            command = Sampled(t, rec.u)
+            idx, early = self.jumps.get(i, ((), ()))
+            all_jumps = self._jump_index.get(i, ())
+            early_all = tuple(early[idx.index(j)] if j in idx else False for j in all_jumps)
+            command = RecordedCommand(t, np.asarray(rec.u, dtype=float), all_jumps, early_all)
         duration = math.ceil((t[-1] + 2 * dt) / _DURATION_QUANTUM_S) * _DURATION_QUANTUM_S
         run = Run(command, duration, spec.params, spec.effects, rec.experiment, spec.mode, dt, rec.name)
         return rest_started(run)
+
+    _jump_index: dict = field(default_factory=dict)   # recording -> every jump's sample index
+
+    def set_jumps(self, i: int, jump_times: tuple) -> tuple:
+        """Record recording i's jumps (times, describe.py); returns the ambiguous ones."""
+        rec = self.recordings[i]
+        t = rec.t - rec.t[0]
+        self._jump_index[i] = tuple(int(np.searchsorted(t, tj - 1e-12)) for tj in jump_times)
+        if rec.experiment != "digital":
+            return ()
+        amb = ambiguous_jumps(t, jump_times, rec.params.T)
+        self.jumps[i] = (amb, tuple(False for _ in amb))
+        return amb
+
+    def resolve_jumps(self, spec: Spec, dt: float, window_s: float = 0.02) -> dict:
+        """Decide every ambiguous jump (RecordedCommand) on `spec`: replay each such
+        recording with all of them early and all late, and keep, jump by jump, the
+        one that fits the recording better over `window_s` after it (both signals,
+        relative to their mean squares). Returns {recording: early flags}."""
+        out = {}
+        for i, (amb, _) in list(self.jumps.items()):
+            if not amb:
+                continue
+            variants = []
+            for flag in (False, True):
+                self.jumps[i] = (amb, tuple(flag for _ in amb))
+                variants.append(self.predict([spec], [i], dt)[0][0])
+            rec = self.recordings[i]
+            t = rec.t - rec.t[0]
+            all_times = sorted(t[j] for j in self._jump_index.get(i, ()))
+            choice = []
+            for j in amb:
+                a = t[j]
+                later = [b for b in all_times if b > a]
+                m = (t >= a) & (t < min(later[0] if later else t[-1], a + window_s))
+                costs = []
+                for p in variants:
+                    if p is None:
+                        costs.append(math.inf)
+                        continue
+                    c = 0.0
+                    for sig in ("theta", "x"):
+                        y = getattr(rec, sig)
+                        c += float(np.sum((y[m] - np.interp(t[m], p.t, getattr(p, sig))) ** 2) / (np.mean(y**2) + 1e-300))
+                    costs.append(c)
+                choice.append(bool(costs[1] < costs[0]))
+            self.jumps[i] = (amb, tuple(choice))
+            out[rec.name] = tuple(choice)
+        return out
+
+    def _key_jumps(self, i: int):
+        return self.jumps.get(i, ((), ()))[1]
 
     def predict(self, specs: list[Spec], indices: list[int], dt_target: float = DEFAULT_TIMESTEP_S
                 ) -> list[list[Prediction | None]]:
@@ -231,7 +359,7 @@ class Replayer:
                 except Valve2dError:
                     keys[s, i] = None
                     continue
-                key = (spec.physics_key(), i, dt, self._input_key(self.recordings[i], spec))
+                key = (spec.physics_key(), i, dt, self._input_key(self.recordings[i], spec), self._key_jumps(i))
                 keys[s, i] = key
                 if key not in self._cache and key not in todo:
                     todo[key] = (i, spec, dt)
@@ -252,11 +380,11 @@ class Replayer:
 
     def _measure(self, i: int, spec: Spec, tr: Trace) -> Prediction:
         rec = self.recordings[i]
-        x = _measure_signal(tr.t, tr.x_true, spec.sensor_of("x"))
+        x = measure_signal(tr.t, tr.x_true, spec.sensor_of("x"))
         if rec.experiment == "valve":
             theta = tr.theta_true            # imposed; the recorded theta is the input
         else:
-            theta = _measure_signal(tr.t, tr.theta_true, spec.sensor_of("theta"))
+            theta = measure_signal(tr.t, tr.theta_true, spec.sensor_of("theta"))
         return Prediction(tr.t, theta, x, tr.theta_true, tr.slips, tr.dt)
 
     def _simulate(self, todo: OrderedDict) -> None:

@@ -1,23 +1,99 @@
 """The human report of a diagnosis: Markdown with PNG figures beside it.
 
-Figures (matplotlib, Agg): recorded vs nominal vs fitted traces of the most
-affected recordings, the residual map over amplitude x frequency before and
-after, the first-harmonic (Bode) comparison per dwell, and the held-out scores
-of the hypotheses.
+Nothing here computes a conclusion: every number comes from the diagnosis
+(engine.py, its `Diagnosis` and the evaluations it keeps for the figures).
+Figures (matplotlib, Agg, its warnings kept off stderr): recorded vs nominal
+vs fitted traces of the most affected recordings, the residual map over
+amplitude x frequency before and after, the first-harmonic (Bode) comparison
+per dwell, and the selection scores of the hypotheses.
+
+Every output is first written in full to a temporary file in its folder; only
+when all of them are written are they renamed over their targets, so a
+failing run leaves the earlier report, figures and JSON as they were.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
+import secrets
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from .describe import harmonics, steady_window
-from .noise import MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE, Z_SIGNIFICANT
-from .residuals import SIGNALS, predicted_on_grid
+from ..errors import Valve2dError
+from .describe import steady_window
+from .noise import MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE
+from .residuals import SIGNALS, UNITS, predicted_on_grid
+from .spectral import harmonics
 
-_UNITS = {"theta": ("deg", 180.0 / math.pi), "x": ("um", 1e6)}
+__all__ = ["write_report", "write_json", "plot_traces", "plot_residual_map", "plot_bode", "plot_hypotheses",
+           "bode_points", "pct"]
+
+_PLOT_UNITS = {"theta": ("deg", 180.0 / math.pi), "x": ("um", 1e6)}
+
+
+def pct(v, digits: int = 2) -> str:
+    """A fraction as a percentage ('-' for None, nan or inf)."""
+    return "-" if v is None or not isinstance(v, (int, float)) or not math.isfinite(v) else f"{100 * v:.{digits}f} %"
+
+
+def _fmt(v, unit: str = "") -> str:
+    if v is None or not isinstance(v, (int, float)) or not math.isfinite(v):
+        return "-"
+    return f"{v:.4g} {unit}".strip()
+
+
+# ------------------------------------------------------------------ staged outputs
+class _Staging:
+    """Files written to temporary names in their folders, renamed over their targets
+    together at the end (`commit`), or removed (`discard`) when anything failed."""
+
+    def __init__(self):
+        self.items: list[tuple[Path, Path]] = []
+
+    def temp(self, path: Path) -> Path:
+        path = Path(path)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise Valve2dError(f"{path}: cannot write ({exc.strerror})") from None
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}{path.suffix}")
+        self.items.append((path, tmp))
+        return tmp
+
+    def text(self, path: Path, text: str) -> None:
+        tmp = self.temp(path)
+        try:
+            with open(tmp, "w") as fh:
+                fh.write(text)
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as exc:
+            raise Valve2dError(f"{path}: cannot write ({exc.strerror})") from None
+
+    def figure(self, fig, path: Path) -> None:
+        tmp = self.temp(path)
+        try:
+            fig.savefig(tmp, format="png", dpi=110)
+        except OSError as exc:
+            raise Valve2dError(f"{path}: cannot write ({exc.strerror})") from None
+
+    def commit(self) -> list[Path]:
+        try:
+            for path, tmp in self.items:
+                os.replace(tmp, path)
+        except OSError as exc:
+            self.discard()
+            raise Valve2dError(f"{path}: cannot write ({exc.strerror})") from None
+        return [p for p, _ in self.items]
+
+    def discard(self) -> None:
+        for _, tmp in self.items:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
 
 
 def _plt():
@@ -29,52 +105,48 @@ def _plt():
     return plt
 
 
-def _pct(v):
-    return "-" if v is None or not math.isfinite(v) else f"{100 * v:.2f} %"
-
-
+# ------------------------------------------------------------------ figures
 def _worst(outcome, n=3):
-    ev = outcome.nominal_eval
     per = {}
-    for (i, sig), b in ev.blocks.items():
+    for (i, sig), b in outcome.nominal_eval.blocks.items():
         per[i] = max(per.get(i, 0.0), b.excess.excess_nrmse)
     return [i for i, _ in sorted(per.items(), key=lambda kv: -kv[1])[:n]]
 
 
-def _signal_on_grid(tg, pred, sig, shift):
-    return predicted_on_grid(tg, pred, sig, shift)
+def _pred_of(outcome, preds, i):
+    return preds[outcome.compared.index(i)]
 
 
-def plot_traces(outcome, path: Path) -> None:
-    plt = _plt()
+def plot_traces(outcome, stage: _Staging, path: Path) -> bool:
     picks = _worst(outcome)
+    if not picks:
+        return False
+    plt = _plt()
     fig, axes = plt.subplots(2 * len(picks), 2, figsize=(12, 3.2 * len(picks) + 0.5), squeeze=False)
     fitted = outcome.final is not outcome.nominal
     for row, i in enumerate(picks):
         tg = outcome.targets[i]
         info = tg.info
-        t = tg.t
-        if info.kind == "sine" and info.frequency_hz:
-            m = t >= t[-1] - 3.0 / info.frequency_hz
-        else:
-            m = np.ones_like(t, dtype=bool)
+        t = tg.grid
+        m = t >= t[-1] - 3.0 / info.frequency_hz if info.periodic else np.ones_like(t, dtype=bool)
         for col, sig in enumerate(SIGNALS):
             ax, axr = axes[2 * row, col], axes[2 * row + 1, col]
             if sig not in tg.signals:
                 ax.set_visible(False)
                 axr.set_visible(False)
                 continue
-            unit, k = _UNITS[sig]
-            nom = _signal_on_grid(tg, outcome.nominal_preds[i], sig, outcome.nominal_eval.shift)
-            ax.plot(t[m] * 1e3, tg.recorded[sig][m] * k, color="0.55", lw=0.8, label="recorded")
+            unit, k = _PLOT_UNITS[sig]
+            rec = tg.to_grid(tg.recorded[sig])
+            nom = predicted_on_grid(tg, _pred_of(outcome, outcome.nominal_preds, i), sig, outcome.nominal_eval.shift)
+            ax.plot(t[m] * 1e3, rec[m] * k, color="0.55", lw=0.8, label="recorded")
             ax.plot(t[m] * 1e3, nom[m] * k, color="tab:blue", lw=1.2, label="nominal")
-            r_nom = tg.band.apply(tg.recorded[sig] - nom)
-            axr.plot(t[m] * 1e3, r_nom[m] * k, color="tab:blue", lw=1.0, label="recorded - nominal")
-            if fitted:
-                fit = _signal_on_grid(tg, outcome.final_preds[i], sig, outcome.final_eval.shift)
+            axr.plot(t[m] * 1e3, outcome.nominal_eval.blocks[i, sig].residual[m] * k, color="tab:blue", lw=1.0,
+                     label="recorded - nominal")
+            if fitted and (i, sig) in outcome.final_eval.blocks:
+                fit = predicted_on_grid(tg, _pred_of(outcome, outcome.final_preds, i), sig, outcome.final_eval.shift)
                 ax.plot(t[m] * 1e3, fit[m] * k, color="tab:red", lw=1.2, ls="--", label="fitted")
-                r_fit = tg.band.apply(tg.recorded[sig] - fit)
-                axr.plot(t[m] * 1e3, r_fit[m] * k, color="tab:red", lw=1.0, label="recorded - fitted")
+                axr.plot(t[m] * 1e3, outcome.final_eval.blocks[i, sig].residual[m] * k, color="tab:red", lw=1.0,
+                         label="recorded - fitted")
             ax.set_title(f"{info.label}: {sig}", fontsize=9)
             ax.set_ylabel(f"{sig} [{unit}]")
             axr.set_ylabel(f"residual < {tg.band.cutoff_hz:g} Hz [{unit}]", fontsize=8)
@@ -85,20 +157,21 @@ def plot_traces(outcome, path: Path) -> None:
             for a in (ax, axr):
                 a.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    stage.figure(fig, path)
     plt.close(fig)
+    return True
 
 
 def _sine_grid(outcome):
-    sines = [tg for tg in outcome.targets if tg.info.kind == "sine"]
+    sines = [outcome.targets[i] for i in outcome.compared if outcome.targets[i].info.kind == "sine"]
     amps = sorted({round(tg.info.amplitude_frac, 3) for tg in sines})
     freqs = sorted({tg.info.frequency_hz for tg in sines})
     return sines, amps, freqs
 
 
-def plot_residual_map(outcome, path: Path) -> bool:
+def plot_residual_map(outcome, stage: _Staging, path: Path) -> bool:
     sines, amps, freqs = _sine_grid(outcome)
-    if not sines:
+    if len(sines) < 2:
         return False
     plt = _plt()
     evs = [("nominal", outcome.nominal_eval)]
@@ -112,10 +185,9 @@ def plot_residual_map(outcome, path: Path) -> bool:
             grid = np.full((len(amps), len(freqs)), np.nan)
             for tg in sines:
                 b = ev.blocks.get((tg.index, sig))
-                if b is None:
-                    continue
-                grid[amps.index(round(tg.info.amplitude_frac, 3)), freqs.index(tg.info.frequency_hz)] = \
-                    100 * b.excess.nrmse
+                if b is not None:
+                    grid[amps.index(round(tg.info.amplitude_frac, 3)), freqs.index(tg.info.frequency_hz)] = \
+                        100 * b.excess.nrmse
             im = ax.imshow(grid, origin="lower", cmap="magma_r", vmin=0, vmax=vmax, aspect="auto")
             for a in range(len(amps)):
                 for f in range(len(freqs)):
@@ -126,38 +198,39 @@ def plot_residual_map(outcome, path: Path) -> bool:
             ax.set_yticks(range(len(amps)), [f"{100 * a:.0f}" for a in amps])
             ax.set_xlabel("frequency [Hz]")
             ax.set_ylabel("amplitude [% stroke]")
-            ax.set_title(f"{sig}: NRMSE [%] below {outcome.targets[0].band.cutoff_hz:g} Hz, {name}", fontsize=9)
+            ax.set_title(f"{sig}: NRMSE [%] below the band limit, {name}", fontsize=9)
             fig.colorbar(im, ax=ax, shrink=0.8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    stage.figure(fig, path)
     plt.close(fig)
     return True
 
 
 def bode_points(outcome):
-    """First-harmonic response per dwell: {label: (f, amp, sig, recorded, nominal, fitted)} (complex)."""
+    """First-harmonic response per sine dwell: (f, amp, sig, experiment, recorded, nominal, fitted) (complex)."""
     rows = []
-    for tg in outcome.targets:
+    for i in outcome.compared:
+        tg = outcome.targets[i]
         info = tg.info
-        if info.kind != "sine" or not info.frequency_hz:
+        if info.kind != "sine":
             continue
-        m = steady_window(info, tg.t)
-        tw = tg.t[m]
+        m = steady_window(info, tg.grid)
+        tw = tg.grid[m]
         f = info.frequency_hz
-        c_in = harmonics(tw, tg.inputs[m], f, 1)[1]
+        c_in = harmonics(tw, tg.to_grid(tg.inputs)[m], f, 1)[1]
         if abs(c_in) == 0:
             continue
         for sig in tg.signals:
-            rec = harmonics(tw, tg.band.apply(tg.recorded[sig])[m], f, 1)[1] / c_in
-            nom = harmonics(tw, tg.band.apply(_signal_on_grid(tg, outcome.nominal_preds[tg.index], sig,
-                                                              outcome.nominal_eval.shift))[m], f, 1)[1] / c_in
-            fit = harmonics(tw, tg.band.apply(_signal_on_grid(tg, outcome.final_preds[tg.index], sig,
-                                                              outcome.final_eval.shift))[m], f, 1)[1] / c_in
+            def first(pred, shift):
+                return harmonics(tw, tg.band.apply(predicted_on_grid(tg, pred, sig, shift))[m], f, 1)[1] / c_in
+            rec = harmonics(tw, tg.band.apply(tg.to_grid(tg.recorded[sig]))[m], f, 1)[1] / c_in
+            nom = first(_pred_of(outcome, outcome.nominal_preds, i), outcome.nominal_eval.shift)
+            fit = first(_pred_of(outcome, outcome.final_preds, i), outcome.final_eval.shift)
             rows.append((f, info.amplitude_frac, sig, info.experiment, rec, nom, fit))
     return rows
 
 
-def plot_bode(outcome, path: Path) -> bool:
+def plot_bode(outcome, stage: _Staging, path: Path) -> bool:
     rows = bode_points(outcome)
     if not rows:
         return False
@@ -174,9 +247,7 @@ def plot_bode(outcome, path: Path) -> bool:
             if not pts:
                 continue
             f = [p[0] for p in pts]
-            rec = np.array([p[4] for p in pts]) / norm
-            nom = np.array([p[5] for p in pts]) / norm
-            fit = np.array([p[6] for p in pts]) / norm
+            rec, nom, fit = (np.array([p[k] for p in pts]) / norm for k in (4, 5, 6))
             lab = (lambda what: f"{100 * a:.0f} % {what}") if c == 0 else (lambda what: None)
             axes[0, c].semilogx(f, 20 * np.log10(np.abs(rec)), "o", color=col, label=lab("recorded"))
             axes[0, c].semilogx(f, 20 * np.log10(np.abs(nom)), "--", color=col, label=lab("nominal"))
@@ -200,76 +271,79 @@ def plot_bode(outcome, path: Path) -> bool:
             ax.grid(alpha=0.3, which="both")
         axes[2, c].axhline(0, color="k", lw=0.6)
         axes[3, c].axhline(0, color="k", lw=0.6)
-    axes[0, 0].legend(fontsize=6, ncol=3)
+    if axes[0, 0].get_legend_handles_labels()[0]:
+        axes[0, 0].legend(fontsize=6, ncol=3)
     fig.suptitle("markers: recorded; dashed: nominal; solid: fitted", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    stage.figure(fig, path)
     plt.close(fig)
     return True
 
 
-def plot_hypotheses(result, path: Path) -> bool:
-    table = result.get("hypotheses") or []
+def plot_hypotheses(res: dict, stage: _Staging, path: Path) -> bool:
+    """Selection scores before and after each judged hypothesis (only finite ones)."""
+    table = [t for t in res.get("hypotheses") or []
+             if isinstance(t.get("selection_score_before"), (int, float))
+             and isinstance(t.get("selection_score"), (int, float))]
     if not table:
         return False
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8, 0.35 * len(table) + 1.2))
     names = [f"{t['stage']}: {t['hypothesis']}" for t in table]
-    before = [t["heldout_score_before"] for t in table]
-    after = [t["heldout_score"] for t in table]
+    before = [t["selection_score_before"] for t in table]
+    after = [t["selection_score"] for t in table]
     y = np.arange(len(table))
-    ax.barh(y, before, color="0.8", label="held-out score before")
+    ax.barh(y, before, color="0.8", label="selection score before")
     ax.barh(y, after, color=["tab:green" if t["accepted"] else "tab:red" for t in table], height=0.5,
             label="after (green: accepted)")
     ax.axvline(1.0, color="k", lw=0.8, ls=":")
     ax.set_yticks(y, names, fontsize=8)
     ax.set_xscale("log")
-    ax.set_xlabel("held-out score (reduced chi-square with model-form floor; ~1 = agrees)")
+    ax.set_xlabel("selection score (reduced chi-square with model-form floor; ~1 = agrees)")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    stage.figure(fig, path)
     plt.close(fig)
     return True
 
 
 # ------------------------------------------------------------------ markdown
-def _fmt(v, unit=""):
-    if v is None:
-        return "-"
-    if isinstance(v, float) and (abs(v) >= 1e4 or (abs(v) < 1e-3 and v != 0)):
-        s = f"{v:.4g}"
-    else:
-        s = f"{v:.4g}"
-    return f"{s} {unit}".strip()
-
-
 def write_report(outcome, path: Path, directory: str) -> list[Path]:
-    """Write the Markdown report and its figures; returns the files written."""
+    """Write the Markdown report and its figures (all or nothing); returns the files written."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    stem = path.stem
+    stage = _Staging()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            files = _render(outcome, path, directory, stage)
+        written = stage.commit()
+    except BaseException:
+        stage.discard()
+        raise
+    del files
+    return written
+
+
+def _render(outcome, path, directory, stage):
     res = outcome.result
+    stem = path.stem
     figs = {}
-    f_tr = path.with_name(f"{stem}_traces.png")
-    plot_traces(outcome, f_tr)
-    figs["traces"] = f_tr
-    f_map = path.with_name(f"{stem}_residual_map.png")
-    if plot_residual_map(outcome, f_map):
-        figs["map"] = f_map
-    f_bode = path.with_name(f"{stem}_bode.png")
-    if plot_bode(outcome, f_bode):
-        figs["bode"] = f_bode
-    f_h = path.with_name(f"{stem}_hypotheses.png")
-    if plot_hypotheses(res, f_h):
-        figs["hyp"] = f_h
-    L = []
-    verdict = res["verdict"]
-    L.append(f"# Mismatch diagnosis: `{directory}`\n")
-    L.append(f"**Verdict: `{verdict}`**" + (f" — {res['verdict_note']}" if res.get("verdict_note") else "") + "\n")
-    L += _summary_lines(outcome)
+    if outcome.nominal_eval is not None and outcome.nominal_eval.blocks:
+        for key, fn, name in (("traces", plot_traces, "traces"), ("map", plot_residual_map, "residual_map"),
+                              ("bode", plot_bode, "bode")):
+            target = path.with_name(f"{stem}_{name}.png")
+            if fn(outcome, stage, target):
+                figs[key] = target
+    target = path.with_name(f"{stem}_hypotheses.png")
+    if plot_hypotheses(res, stage, target):
+        figs["hyp"] = target
+    L = [f"# Mismatch diagnosis: `{directory}`\n",
+         f"**Verdict: `{res['verdict']}`**" + (f" — {res['verdict_note']}" if res.get("verdict_note") else "") + "\n"]
+    L += _summary_lines(outcome, res)
+    L += _nuisance_lines(res)
     L.append("## 1. Is there a mismatch?\n")
-    L += _mismatch_lines(outcome)
-    if verdict != "no_mismatch":
+    L += _mismatch_lines(outcome, res)
+    if res["verdict"] not in ("no_mismatch", "not_testable"):
         L.append("## 2. Where the residual lives\n")
         for sig, text in res["mismatch"].get("overview", {}).items():
             L.append(f"- {text}")
@@ -280,127 +354,181 @@ def write_report(outcome, path: Path, directory: str) -> list[Path]:
             L.append(f"- **{e['signal']}**, {e['experiment']}, amplitude {amp} % stroke, "
                      f"band {e['band_hz'][0]:g}-{e['band_hz'][1]:g} Hz, "
                      f"cycle region: {e['cycle_region']}, share {100 * e['share']:.0f} %: {e['summary']}")
+        if res["mismatch"].get("structure"):
+            L.append("\nStructure of the nominal model's residual (what noise does not explain):\n")
+            for s in res["mismatch"]["structure"]:
+                L.append(f"- {s['signature']} — {pct(s['size_nrmse'])} of the signal RMS against noise "
+                         f"{pct(s['noise_nrmse'])} (z = {_fmt(s['z'])})")
         L.append("")
         if "map" in figs:
             L.append(f"![residual map]({figs['map'].name})\n")
         L.append("## 3. What is left out\n")
-        L += _hypothesis_lines(outcome)
+        L += _hypothesis_lines(res)
     L.append("## Figures\n")
-    L.append(f"Most affected recordings, recorded vs nominal{' vs fitted' if outcome.final is not outcome.nominal else ''} "
-             f"(lower panels: residual below {outcome.targets[0].band.cutoff_hz:g} Hz):\n")
-    L.append(f"![traces]({figs['traces'].name})\n")
+    if "traces" in figs:
+        L.append("Most affected recordings, recorded vs nominal"
+                 f"{' vs fitted' if outcome.final is not outcome.nominal else ''} "
+                 "(lower panels: residual in the comparison band, nuisances removed):\n")
+        L.append(f"![traces]({figs['traces'].name})\n")
     if "bode" in figs:
         L.append("First-harmonic response of every dwell (markers recorded, dashed nominal, solid fitted):\n")
         L.append(f"![bode]({figs['bode'].name})\n")
     if "hyp" in figs:
         L.append(f"![hypotheses]({figs['hyp'].name})\n")
     L += _cost_lines(res)
-    path.write_text("\n".join(L) + "\n")
-    return [path, *figs.values()]
+    stage.text(path, "\n".join(L) + "\n")
+    return figs
 
 
-def _summary_lines(outcome):
-    res = outcome.result
+def _summary_lines(outcome, res):
     kinds = {}
     for inf in outcome.infos:
         kinds[inf.kind] = kinds.get(inf.kind, 0) + 1
-    nz = res["noise"]["sigma_per_sample"]
-    L = [f"{len(outcome.infos)} recordings ({', '.join(f'{v} {k}' for k, v in kinds.items())}); nominal parameters "
-         f"from {res['nominal']['params_from']}"
+    rates = sorted({round(inf.sample_rate_hz) for inf in outcome.infos})
+    L = [f"{len(outcome.infos)} recordings ({', '.join(f'{v} {k}' for k, v in kinds.items())}; sampled at "
+         f"{', '.join(f'{r / 1e3:g}' for r in rates)} kHz); nominal parameters from {res['nominal']['params_from']}"
          + (f", nominal effects {', '.join(e['effect'] for e in res['nominal']['effects'])}"
-            if res["nominal"]["effects"] else "") + ".",
-         f"Noise estimated from the data (MAD of the 4th difference of the raw residual): "
-         + ", ".join(f"{k} {_fmt(v, 'rad' if k == 'theta' else 'm')} per sample" for k, v in nz.items())
-         + f"; common time shift of the nominal model {1e6 * (res['time_shift_s']['nominal'] or 0):.1f} us "
-           f"(a nuisance, bounded by half a sample).", ""]
+            if res["nominal"]["effects"] else "") + ".", ""]
+    if res.get("limitations"):
+        L.append("What these recordings cannot show:\n")
+        L += [f"- {x}" for x in res["limitations"]]
+        L.append("")
     return L
 
 
-def _mismatch_lines(outcome):
-    res = outcome.result
+def _nuisance_lines(res):
+    L = ["## Measurement nuisances (never named as physics)\n",
+         "Estimated jointly with every model comparison: a constant offset per recording and signal, mains hum "
+         "lines, the quantization step, the noise spectrum (docs/recordings.md section 2).\n",
+         "| recording | signal | offset | hum | quantization | noise per sample | in band | spectrum | from |",
+         "|---|---|---|---|---|---|---|---|---|"]
+    for name, by in res["nuisances"].items():
+        for sig, nz in by.items():
+            u = UNITS[sig]
+            hum = ", ".join(f"{h['frequency_hz']:g} Hz {h['amplitude']:.2g}" for h in nz.get("hum", [])) or "-"
+            n = nz["noise"]
+            L.append(f"| {name} | {sig} | {_fmt(nz['offset'], u)} | {hum} | {_fmt(nz.get('quantization_step'), u)} | "
+                     f"{_fmt(n.get('sigma_per_sample'), u)} | {_fmt(n.get('sigma_in_band'), u)} | "
+                     f"{n.get('spectrum', '-')} | {n.get('estimated_from', '-')} |")
+    L.append("")
+    for name, by in res.get("not_compared", {}).items():
+        for sig, why in by.items():
+            L.append(f"- **{name} {sig} not compared**: {why}.")
+    for name, ct in res.get("command_timing", {}).items():
+        L.append(f"- {name}: the input jumps at {', '.join(f'{1e3 * t:g} ms' for t in ct['ambiguous_jumps_s'])} within "
+                 f"a sample interval that holds a controller instant; replayed as the controller reading the "
+                 f"{', '.join(ct['controller_read'])} (chosen on the nominal model; a nuisance of one controller period).")
+    L.append("")
+    return L
+
+
+def _mismatch_lines(outcome, res):
     ev = outcome.nominal_eval
-    L = [f"Compared below f_c = {outcome.targets[0].band.cutoff_hz:g} Hz (half the PWM frequency 1/T, where "
-         f"implementations legitimately differ in ripple), after the common time shift; the part of the residual "
-         f"that noise explains is removed. A signal over the whole set is a mismatch above "
-         f"{100 * SET_TOLERANCE:.2f} % excess NRMSE (two implementations each within the simulator's certified "
-         f"{100 * MODEL_FORM_FLOOR:.1f} % can differ by sqrt(2) x {100 * MODEL_FORM_FLOOR:.1f} %), a single recording "
-         f"above {100 * RECORDING_TOLERANCE:.0f} %, each only when also {Z_SIGNIFICANT:g} standard errors above "
-         f"the noise. These follow from the certified accuracy and statistics, not from a campaign generator.\n",
+    if ev is None:
+        return ["Nothing could be compared.\n"]
+    L = [f"Compared below f_c = {outcome.targets[outcome.compared[0]].band.cutoff_hz:g} Hz (half the PWM frequency "
+         f"1/T, where implementations legitimately differ in ripple), with the offsets, hum lines and a common time "
+         f"shift of at most {1e6 * res['thresholds']['max_time_shift_s']:g} us profiled out; the part of the residual "
+         f"the noise spectrum explains is removed. A signal over the whole set is a mismatch above "
+         f"{100 * SET_TOLERANCE:.2f} % excess NRMSE, a single recording above {100 * RECORDING_TOLERANCE:.0f} %, each "
+         f"only when also significant against its noise; any structure above the simulator's certified "
+         f"{100 * MODEL_FORM_FLOOR:.1f} % that noise does not explain is a mismatch too.\n",
          "| recording | theta NRMSE | theta noise | theta excess | x NRMSE | x noise | x excess |",
          "|---|---|---|---|---|---|---|"]
-    for tg in outcome.targets:
-        cells = [tg.info.label]
+    for i in outcome.compared:
+        tg = outcome.targets[i]
+        cells = [tg.info.label + f" ({tg.info.name})"]
         for sig in SIGNALS:
-            b = ev.blocks.get((tg.index, sig))
+            b = ev.blocks.get((i, sig))
             if b is None:
                 cells += ["-", "-", "-"]
             else:
                 flag = " **!**" if b.excess.exceeds(RECORDING_TOLERANCE) else ""
-                cells += [_pct(b.excess.nrmse), _pct(b.excess.noise_nrmse), _pct(b.excess.excess_nrmse) + flag]
+                cells += [pct(b.excess.nrmse), pct(b.excess.noise_nrmse), pct(b.excess.excess_nrmse) + flag]
         L.append("| " + " | ".join(cells) + " |")
     n = res["mismatch"]["nrmse"]
     ex = res["mismatch"]["excess_nrmse"]
     L.append("| **whole set** | " + " | ".join(
-        f"{_pct(n.get(s))} | | {_pct(ex.get(s))}" if s in n else "- | - | -" for s in SIGNALS) + " |")
+        f"{pct(n.get(s))} | | {pct(ex.get(s))}" if s in n else "- | - | -" for s in SIGNALS) + " |")
     L.append("")
-    L.append(f"Unfiltered, unaligned NRMSE (docs/recordings.md definition on the raw signals): "
-             + ", ".join(f"{k} {_pct(v)}" for k, v in res["mismatch"]["nrmse_raw"].items()) + ".")
-    if res["mismatch"]["findings"]:
-        L.append(f"\n{len(res['mismatch']['findings'])} finding(s) above tolerance: "
-                 + "; ".join(f"{f['signal']} {f['scope']} {_pct(f['excess_nrmse'])}" for f in res["mismatch"]["findings"][:12])
-                 + ("; ..." if len(res["mismatch"]["findings"]) > 12 else "") + ".\n")
-    else:
-        L.append("\nNo residual exceeds noise plus tolerance: the nominal model agrees with the recordings. "
-                 "Nothing further is claimed.\n")
+    L.append("Unfiltered NRMSE (docs/recordings.md definition on the raw signals, nuisances included): "
+             + ", ".join(f"{k} {pct(v)}" for k, v in res["mismatch"]["nrmse_raw"].items()) + ".")
+    findings = res["mismatch"]["findings"]
+    if findings:
+        L.append(f"\n{len(findings)} finding(s) above tolerance: "
+                 + "; ".join(f"{f['signal']} {f['scope']} {pct(f['excess_nrmse'])}" for f in findings[:12])
+                 + ("; ..." if len(findings) > 12 else "") + ".\n")
+    elif res["verdict"] == "no_mismatch":
+        L.append("\nNo residual exceeds noise plus tolerance and none carries structure: the nominal model agrees "
+                 "with the recordings. Nothing further is claimed.\n")
     return L
 
 
-def _hypothesis_lines(outcome):
-    res = outcome.result
+def _params_text(e):
+    out = []
+    for k, v in e["params"].items():
+        iv = e["interval95"].get(k, [None, None])
+        st = e["interval95_statistical"].get(k, [None, None])
+        out.append(f"{k} = {_fmt(v)}, 95 % interval [{_fmt(iv[0])}, {_fmt(iv[1])}] (statistical part "
+                   f"[{_fmt(st[0])}, {_fmt(st[1])}])" + ("" if e["identifiable"].get(k, True) else
+                                                          " — **not identifiable**"))
+    return "; ".join(out)
+
+
+def _hypothesis_lines(res):
     L = []
-    if res.get("split"):
-        L.append(f"Fit split: {', '.join(res['split']['fit'])}. Held out: {', '.join(res['split']['heldout'])}.\n")
-    L.append("Every effect of docs/physics.md section 6 and a recalibration of J_g, T_m, B_r, h0, C_d was screened on a "
-             "grid (50 us step, fit split), the most promising fitted by bounded least squares (25 us), and judged "
-             "on the held-out recordings. Score: reduced chi-square with noise and the 0.5 % model-form floor "
-             "(about 1 when the model agrees). Accepted when the held-out score drops by at least 0.5 per fitted "
-             "parameter and by at least 20 % (first effect) / 30 % (second) of the excess still unexplained.\n")
-    L.append("| stage | hypothesis | fitted | fit score | held-out before | held-out after | accepted | why |")
+    sp = res.get("splits") or {}
+    if sp.get("fit"):
+        L.append(f"Fit split (parameters fitted): {', '.join(sp['fit'])}. Selection split (hypotheses judged and "
+                 f"chosen): {', '.join(sp['selection']) or '-'}. Test split (no part in any choice; the honest "
+                 f"figure): {', '.join(sp['test']) or '-'}.\n")
+        for note in sp.get("notes", []):
+            L.append(f"- {note}")
+        L.append("")
+    L.append("Every effect of docs/physics.md section 6 and a recalibration of J_g, T_m, B_r, h0, C_d was screened on "
+             "a grid (50 us step, fit split), the most promising fitted by bounded least squares (25 us), and judged "
+             "on the selection split. Score: reduced chi-square with the noise spectrum and the 0.5 % model-form "
+             "floor (about 1 when the model agrees; nothing is bought below 1). Accepted when the selection score "
+             f"drops by at least {res['thresholds']['penalty_per_parameter']} per fitted parameter and by at least "
+             "20 % (first effect) / 30 % (second) of the excess still unexplained.\n")
+    L.append("| stage | hypothesis | fitted | fit score | selection before | selection after | accepted | why |")
     L.append("|---|---|---|---|---|---|---|---|")
     for t in res.get("hypotheses", []):
         p = ", ".join(f"{k} = {_fmt(v)}" for k, v in t["params"].items())
         L.append(f"| {t['stage']} | {t['hypothesis']} | {p} | {_fmt(t['fit_score'])} | "
-                 f"{_fmt(t['heldout_score_before'])} | {_fmt(t['heldout_score'])} | "
+                 f"{_fmt(t['selection_score_before'])} | {_fmt(t['selection_score'])} | "
                  f"{'yes' if t['accepted'] else 'no'} | {t['why']} |")
     L.append("")
-    entries = [("effect", e) for e in res.get("explanation", [])] + \
-              [("recalibration", e) for e in res.get("recalibration", [])]
+    entries = [e for e in res.get("explanation", [])] + list(res.get("recalibration", []))
     if entries:
         L.append("### Explanation\n")
-        for kind, e in entries:
+        for e in entries:
             name = e.get("effect") or f"recalibration of {e.get('parameter')} (nominal {_fmt(e.get('nominal'))})"
-            L.append(f"**{name}**: " + "; ".join(
-                f"{k} = {_fmt(v)}, 95 % interval [{_fmt(e['interval95'][k][0])}, {_fmt(e['interval95'][k][1])}]"
-                f" (statistical part [{_fmt(e['interval95_statistical'][k][0])}, "
-                f"{_fmt(e['interval95_statistical'][k][1])}])"
-                + ("" if e["identifiable"][k] else " — **not identifiable**") for k, v in e["params"].items()))
+            L.append(f"**{name}**: {_params_text(e)}")
             f = e["fit"]
-            L.append(f"\n- NRMSE (set, band-limited) {_pct(f['nrmse_before'])} -> {_pct(f['nrmse_after'])}; "
-                     f"held-out {_pct(f['heldout_nrmse_before'])} -> {_pct(f['heldout_nrmse_after'])}")
+            L.append(f"\n- NRMSE over the set {pct(f['nrmse_before'])} -> {pct(f['nrmse_after'])}; held out (not "
+                     f"fitted) {pct(f['heldout_nrmse_before'])} -> {pct(f['heldout_nrmse_after'])}; **test split "
+                     f"(no part in any choice) {pct(f['test_nrmse_before'])} -> {pct(f['test_nrmse_after'])}**")
             L.append(f"- evidence: {e['evidence']}")
             for n in e.get("notes", []):
                 L.append(f"- note: {n}")
             for alt in e.get("equally_good", []):
                 L.append(f"- **equally good**: {alt['hypothesis']} "
-                         f"({', '.join(f'{k} = {_fmt(v)}' for k, v in alt['params'].items())}, held-out score "
-                         f"{_fmt(alt['heldout_score'])}): these recordings cannot tell them apart")
+                         f"({', '.join(f'{k} = {_fmt(v)}' for k, v in alt['params'].items())}, selection score "
+                         f"{_fmt(alt['selection_score'])}): these recordings cannot tell them apart")
             L.append("")
+    if res.get("remaining"):
+        L.append("### Remaining structure (not explained)\n")
+        for s in res["remaining"]:
+            L.append(f"- {s['signature']} — {pct(s['size_nrmse'])} of the signal RMS against noise "
+                     f"{pct(s['noise_nrmse'])} (z = {_fmt(s['z'])}); recordings {', '.join(s['recordings'])}")
+        L.append("")
     if res.get("partial_explanation"):
         L.append("### Partial explanation (not enough to claim)\n")
         for e in res["partial_explanation"]:
             name = e.get("effect") or f"recalibration of {e.get('parameter')}"
-            L.append(f"- {name}: {', '.join(f'{k} = {_fmt(v)}' for k, v in e['params'].items())}; "
-                     f"NRMSE {_pct(e['fit']['nrmse_before'])} -> {_pct(e['fit']['nrmse_after'])}")
+            L.append(f"- {name}: {_params_text(e)}; NRMSE {pct(e['fit']['nrmse_before'])} -> "
+                     f"{pct(e['fit']['nrmse_after'])}")
         L.append("")
     for d in res.get("discriminating_experiment", []):
         b = d["best"]
@@ -408,7 +536,7 @@ def _hypothesis_lines(outcome):
             continue
         if d["separable"]:
             L.append(f"**To tell {d['between'][0]} from {d['between'][1]}**: run a {b['experiment']}: the two fitted "
-                     f"models predict {b['signal']} differing by {_pct(b['predicted_difference_nrmse'])} of its RMS, "
+                     f"models predict {b['signal']} differing by {pct(b['predicted_difference_nrmse'])} of its RMS, "
                      f"{b['difference_over_resolution']:.1f} x what noise and the model-form floor hide "
                      f"({d['candidates']} candidate experiments simulated).\n")
         else:
@@ -417,13 +545,14 @@ def _hypothesis_lines(outcome):
                      f"{b['difference_over_resolution']:.2f} x); a direct measurement of the parameter is needed.\n")
     if res["verdict"] == "unexplained":
         L.append("### Unexplained\n")
-        L.append("No hypothesis of the vocabulary (nor two together) brings the residual down to noise on the "
-                 "held-out recordings. Its signature is described in section 2; nothing else is claimed.\n")
-        sug = res.get("suggestion", {})
+        L.append("No hypothesis of the vocabulary (nor two together) accounts for the residual on recordings that "
+                 "took no part in choosing it. Its structure is listed above; nothing else is claimed.\n")
+        sug = res.get("suggestion") or {}
         if sug.get("by_signal"):
             L.append(f"*Suggestion* ({sug['note']}):\n")
             for sig, s in sug["by_signal"].items():
-                L.append(f"- {sig}: {s['signature']} removes {100 * s['share']:.0f} % of the residual energy; {s['detail']}")
+                L.append(f"- {sig}: {s['signature']} removes {100 * s['share']:.0f} % of the residual energy; "
+                         f"{s['detail']}")
             L.append("")
     if res.get("rejected"):
         L.append("### Rejected\n")
@@ -441,10 +570,17 @@ def _cost_lines(res):
             f"fit step {1e6 * t['fit_dt_s']:g} us{', quick mode' if t['quick'] else ''}.\n"]
 
 
-def write_json(result: dict, path: Path) -> Path:
+def write_json(result, path: Path) -> Path:
+    """Write the docs/recordings.md JSON (a dict, or a Diagnosis) atomically."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=2, default=_jsonable) + "\n")
+    data = result.to_json() if hasattr(result, "to_json") else result
+    stage = _Staging()
+    try:
+        stage.text(path, json.dumps(data, indent=2, default=_jsonable) + "\n")
+        stage.commit()
+    except BaseException:
+        stage.discard()
+        raise
     return path
 
 
@@ -456,3 +592,4 @@ def _jsonable(v):
     if isinstance(v, np.ndarray):
         return v.tolist()
     raise TypeError(f"not JSON serialisable: {type(v)}")
+

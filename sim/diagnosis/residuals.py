@@ -10,9 +10,9 @@ imposed input). For a model's prediction y (on the simulation grid):
    then read on a uniform grid for the spectral work (that only touches the
    residual, whose noise spectrum is estimated the same way);
 2. r is band-limited (noise.BandLimit) and the nuisances are profiled out by
-   least squares: the offset and the recording's hum lines (nuisance.py), and
-   the common time shift s, |s| <= noise.MAX_SHIFT_S, linearised as
-   r(s) = r(0) + s y' (s is tiny against every period in the band);
+   least squares: the offset and the recording's hum lines (nuisance.py) (a
+   common time shift, linearised as r(s) = r(0) + s y', is supported but off:
+   noise.MAX_SHIFT_S = 0 says why);
 3. the block is weighted by w = 1 / sqrt(noise ms + (MODEL_FORM_FLOOR * RMS)^2),
    the residual an honest model leaves, so that a model's score, the mean
    over blocks of mean(w^2 r^2), is a reduced chi-square that is about 1 or
@@ -35,7 +35,8 @@ import numpy as np
 
 from .describe import RecordingInfo, steady_window
 from .highband import HighBand, band_powers, hf_block, high_band, noise_powers
-from .noise import (MAX_SHIFT_S, MODEL_FORM_FLOOR, BandLimit, Excess, NoiseSpectrum, band_limit, mean_spectrum,
+from .noise import (MAX_SHIFT_S, MODEL_FORM_FLOOR, BandLimit, Excess, NoiseSpectrum, band_limit, extend_low,
+                    mean_spectrum,
                     pooled, spectral_noise_sigma, spectrum_from_segments, white_noise_sigma, white_spectrum)
 from .nuisance import (BlockNuisances, HumSearch, find_mains, hum_lines, line_basis, mostly_nuisance,
                        quantization_step)
@@ -241,13 +242,14 @@ def predicted_on_grid(target: Target, pred, sig: str, shift: float) -> np.ndarra
     return target.to_grid(np.interp(target.t - shift_for(target, shift), pred.t, getattr(pred, sig)))
 
 
-def _rows(tg: Target, pred, sig: str) -> tuple[np.ndarray, np.ndarray]:
-    """Raw residual and predicted rate, at the recording's times, on its grid."""
+def _rows(tg: Target, pred, sig: str, rate: bool = True) -> tuple:
+    """Raw residual (and the predicted rate), at the recording's times, on its grid."""
     y = getattr(pred, sig)
-    r = tg.recorded[sig] - np.interp(tg.t, pred.t, y)
+    r = tg.to_grid(tg.recorded[sig] - np.interp(tg.t, pred.t, y))
+    if not rate:
+        return (r,)
     dy = np.gradient(y, pred.t) if len(y) > 1 else np.zeros_like(y)
-    d = np.interp(tg.t, pred.t, dy)
-    return tg.to_grid(r), tg.to_grid(d)
+    return r, tg.to_grid(np.interp(tg.t, pred.t, dy))
 
 
 def evaluate(targets: list[Target], preds: list, indices: list[int], shift: float | None = None) -> Evaluation:
@@ -258,6 +260,8 @@ def evaluate(targets: list[Target], preds: list, indices: list[int], shift: floa
     residual); the predictions are read at t - s."""
     if any(p is None for p in preds):
         return Evaluation(0.0, {}, failed=True)
+    fit_shift = shift is None and MAX_SHIFT_S > 0
+    per = 2 if fit_shift else 1
     parts = {}
     for i, pred in zip(indices, preds):
         tg = targets[i]
@@ -265,21 +269,26 @@ def evaluate(targets: list[Target], preds: list, indices: list[int], shift: floa
             continue
         rows = []
         for sig in tg.signals:
-            rows.extend(_rows(tg, pred, sig))
+            rows.extend(_rows(tg, pred, sig, rate=fit_shift))
         n = len(tg.grid)
         spec, m, pad = tg.band.spectrum(np.vstack(rows))
         H = tg.band.response(m)
         for k, sig in enumerate(tg.signals):
             G = tg.white[sig].gain
-            two = spec[2 * k:2 * k + 2]
-            phys = tg.band.back(two * H, m, pad, n)
-            white = tg.band.back(two * G, m, pad, n)
+            rows_k = spec[per * k:per * k + per]
+            phys = tg.band.back(rows_k * H, m, pad, n)
+            white = tg.band.back(rows_k * G, m, pad, n)
             Q, _ = tg.basis[sig]
             Qw = tg.white[sig].basis
-            c, cd = Q.T @ phys[0], Q.T @ phys[1]
-            cw, cwd = Qw.T @ white[0], Qw.T @ white[1]
-            parts[i, sig] = (phys[0] - Q @ c, c, phys[1] - Q @ cd, cd,
-                             white[0] - Qw @ cw, white[1] - Qw @ cwd)
+            c, cw = Q.T @ phys[0], Qw.T @ white[0]
+            if fit_shift:
+                cd, cwd = Q.T @ phys[1], Qw.T @ white[1]
+                parts[i, sig] = (phys[0] - Q @ c, c, phys[1] - Q @ cd, cd, white[0] - Qw @ cw, white[1] - Qw @ cwd)
+            else:
+                zero = np.zeros(n)
+                parts[i, sig] = (phys[0] - Q @ c, c, zero, np.zeros_like(c), white[0] - Qw @ cw, zero)
+    if shift is None and not fit_shift:
+        shift = 0.0
     if shift is None:
         num = den = 0.0
         for (i, sig), (_, _, _, _, rw, dw) in parts.items():
@@ -338,7 +347,7 @@ def _aperiodic(tg: Target, r: np.ndarray, full: bool = True) -> tuple | None:
         top = min(top, tg.band.cutoff_hz)
     k = np.arange(1, int(top // f) + 1)
     X = line_basis(tw - tw[0], k * f)
-    coef, *_ = np.linalg.lstsq(X, rw, rcond=None)
+    coef = np.linalg.solve(X.T @ X, X.T @ rw)
     n_w = int(round(P * M))          # whole periods, so the harmonics sit on every P-th bin
     return (rw - X @ coef)[-n_w:], P, tw[-n_w:]
 
@@ -369,7 +378,7 @@ def estimate_noise(targets: list[Target], preds: list, indices: list[int], contr
     for i, pred in zip(indices, preds):
         tg = targets[i]
         for sig in tg.measured:
-            raw[i, sig] = _rows(tg, pred, sig)[0]
+            raw[i, sig] = _rows(tg, pred, sig, rate=False)[0]
     # 1. hum: one mains family per signal over the set, searched where the model's misfit
     #    cannot look like a line (a periodic recording's residual minus its period mean)
     searches = {}
@@ -427,6 +436,8 @@ def estimate_noise(targets: list[Target], preds: list, indices: list[int], contr
         else:
             pending.append((i, sig, clean, floor))
         tg.nuisances[sig] = nz
+    for (i, sig), spec in own.items():
+        targets[i].noise[sig] = extend_low(spec, [s for (j, s2), s in own.items() if s2 == sig])
     for i, sig, clean, floor in pending:
         tg = targets[i]
         donors = [s for (j, s2), s in own.items() if s2 == sig]

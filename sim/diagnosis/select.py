@@ -1,73 +1,127 @@
-"""Choosing the explanation: fit on part of the set, judge on the rest.
+"""Choosing the explanation: fit on one part of the set, choose on a second,
+report on a third.
 
-Split: sine dwells are laid on their amplitude x frequency grid and split like
-a chessboard (each amplitude and each frequency keeps recordings on both
-sides); the other recordings alternate. Screening and fitting see only the fit
-split; every judgement is on the held-out split.
+Split (three ways, `split`): the sine dwells lie on their amplitude x frequency
+grid and are dealt like a Latin square, (amplitude index + frequency index)
+mod 3, so that every amplitude and every frequency keeps recordings in each
+part; the other recordings (any command shape) are dealt in turn, ordered by
+kind, amplitude and a hash of their input, never by name. `fit` recordings
+fit the parameters (screening and least squares), `selection` recordings
+judge and choose between hypotheses, `test` recordings take no part in any
+choice: the improvement on them is the honest figure of docs/recordings.md
+(`test_*`). A set too small for three parts says what it cannot do
+(engine.py): with two recordings there is no test part, with one there is no
+held-out recording at all and the judgement is in-sample.
 
 Per stage (forward selection, at most MAX_EFFECTS hypotheses in the model):
 
 1. screen every hypothesis on a coarse grid of its knob (one rollout batch per
    hypothesis at the 50 us screening step, fit split);
 2. refine the most promising (and every sensor hypothesis: they cost no
-   rollout) by least squares at the certified 25 us step;
-3. judge on the held-out split. The score is the reduced chi-square of
+   rollout) by least squares at the certified 25 us step, with the further
+   knobs of the same effect (`companions`) fitted jointly;
+3. judge on the selection split. The score is the reduced chi-square of
    residuals.py (about 1 for a model that agrees within noise plus the 0.5 %
-   model-form floor). A hypothesis is accepted when it lowers the held-out
-   score by at least PENALTY_PER_PARAMETER per fitted parameter (the
+   model-form floor). A hypothesis is accepted when it lowers the selection
+   score, counted down to 1 only (below 1 is noise and model-form error, where
+   no parameter is bought), by at least PENALTY_PER_PARAMETER per fitted parameter (the
    complexity penalty: half of what the model-form floor alone contributes,
    so that no parameter is bought for absorbing implementation differences)
    and by at least a share MIN_SHARE of the excess score (score - 1) still
    unexplained, and when it also improves the fit split.
 
-The stage stops when the model passes the mismatch test on all recordings
-(`explained`) or nothing passes the rule (`unexplained` if the residual is
-still real).
+The stage loop (engine.py) stops when the model leaves no structure
+(structure.py) or nothing passes the rule.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-
 from .fit import FitResult, build_spec, evaluate_values, fit
 from .replay import SCREEN_TIMESTEP_S
 from .residuals import evaluate
 
+__all__ = ["PENALTY_PER_PARAMETER", "MIN_SHARE", "MAX_EFFECTS", "FAMILIES", "EQUIVALENT_SHARE", "Splits",
+           "Screened", "Candidate", "split", "screen", "run_stage"]
+
 PENALTY_PER_PARAMETER = 0.5
 MIN_SHARE = (0.2, 0.3)        # first stage, later stages
 MAX_EFFECTS = 2
-# Hypotheses the physics makes nearly interchangeable: the null flow gain
-# K_q = 2 C_d * 2 sqrt(2 r_d h0 - h0^2) * sqrt(p_s/rho) sets the bridge's time
-# constant, and w_m = sqrt(T_m Z / J_g), xi_m = B/(2 sqrt(J_g T_m Z)) scale alike
-# with J_g and 1/T_m. When one of a family leads the screen, all are refined.
+# Hypotheses the physics makes nearly interchangeable on a standard campaign: the null
+# flow gain K_q = 2 C_d * 2 sqrt(2 r_d h0 - h0^2) * sqrt(p_s/rho) sets the bridge's time
+# constant; w_m = sqrt(T_m Z / J_g), xi_m = B/(2 sqrt(J_g T_m Z)) scale alike with J_g
+# and 1/T_m; a dead band in the coupling, breakaway and Coulomb friction all flatten
+# small-stroke motion; a phase-current lag and the voltage drive lag alike; a clearance
+# leak and the clearance geometry both leak; a sensor delay and a sensor low-pass both
+# lag. When one of a family leads the screen, all are refined and judged, so that
+# equally good ones are named as such (engine.py) with the experiment that separates
+# them (discriminate.py).
 FAMILIES = (
     frozenset({"supply_pressure", "recalibration:h0", "recalibration:C_d"}),
     frozenset({"recalibration:J_g", "recalibration:T_m"}),
+    frozenset({"coupling_backlash", "breakaway_friction", "rotary_friction"}),
+    frozenset({"coil_lag", "voltage_drive"}),
+    frozenset({"clearance_leakage", "clearance_geometry"}),
+    frozenset({"sensor_delay[x]", "sensor_lowpass[x]"}),
+    frozenset({"sensor_delay[theta]", "sensor_lowpass[theta]"}),
 )
 REFINE_SHARE = 0.3           # refine a simulated hypothesis whose screening gain is >= 30 % of the best's
 EQUIVALENT_SHARE = 0.1        # two hypotheses within 10 % of the best one's gain are "equally good"
 
 
-def split(infos) -> tuple[list[int], list[int]]:
-    """(fit, held-out) recording indices."""
+@dataclass(frozen=True)
+class Splits:
+    """Recording indices: fit the parameters, choose between hypotheses, only test."""
+
+    fit: tuple
+    selection: tuple
+    test: tuple
+
+    @property
+    def heldout(self) -> tuple:
+        """Every recording that took no part in fitting."""
+        return tuple(sorted(self.selection + self.test))
+
+    @property
+    def judge(self) -> tuple:
+        """The recordings hypotheses are judged on: the selection split, or the fit split
+        itself when there is none (one recording: an in-sample judgement)."""
+        return self.selection if self.selection else self.fit
+
+
+def split(infos) -> Splits:
+    """(fit, selection, test) recording indices (module docstring)."""
+    n = len(infos)
+    parts = ([], [], [])
     sines = [i for i, inf in enumerate(infos) if inf.kind == "sine"]
     amps = sorted({round(infos[i].amplitude_frac, 3) for i in sines})
     freqs = sorted({round(infos[i].frequency_hz, 1) for i in sines})
-    fit_idx, held = [], []
     for i in sines:
         a = amps.index(round(infos[i].amplitude_frac, 3))
         f = freqs.index(round(infos[i].frequency_hz, 1))
-        (fit_idx if (a + f) % 2 == 0 else held).append(i)
+        parts[(a + f) % 3].append(i)
     others = sorted((i for i, inf in enumerate(infos) if inf.kind != "sine"),
-                    key=lambda i: (infos[i].kind, infos[i].amplitude_frac, infos[i].name))
-    for n, i in enumerate(others):
-        (fit_idx if n % 2 == 0 else held).append(i)
-    if not held and len(fit_idx) > 1:
-        held.append(fit_idx.pop())
-    if not fit_idx and held:
-        fit_idx.append(held.pop())
-    return sorted(fit_idx), sorted(held)
+                    key=lambda i: (infos[i].kind, round(infos[i].amplitude_frac, 3), infos[i].content_key))
+    start = min(range(3), key=lambda k: len(parts[k]))
+    for k, i in enumerate(others):
+        parts[(start + k) % 3].append(i)
+    fit_idx, sel, test = (sorted(p) for p in parts)
+    # every part that the set's size allows: fit first, then selection, then test
+    pool = sorted(fit_idx + sel + test)
+    if n >= 1 and not fit_idx:
+        donor = max((sel, test), key=len)
+        fit_idx.append(donor.pop())
+    if n >= 2 and not sel:
+        donor = max((fit_idx, test), key=len)
+        if len(donor) > (1 if donor is fit_idx else 0):
+            sel.append(donor.pop())
+    if n >= 3 and not test:
+        donor = max((fit_idx, sel), key=len)
+        if len(donor) > 1:
+            test.append(donor.pop())
+    assert sorted(fit_idx + sel + test) == pool
+    return Splits(tuple(sorted(fit_idx)), tuple(sorted(sel)), tuple(sorted(test)))
 
 
 @dataclass
@@ -102,7 +156,12 @@ class Candidate:
 
     @property
     def key(self) -> str:
-        return " + ".join(h.key for h in self.fit.hypotheses)
+        return " + ".join(h.key for h in self.fit.hypotheses if ":" not in h.key or h.kind == "recalibration")
+
+    @property
+    def new(self):
+        """The hypothesis this candidate adds (its companions ride along)."""
+        return self.screened.hypothesis
 
 
 def _probe(h) -> float | None:
@@ -141,7 +200,7 @@ def _gauss_newton(h, probe, r0, rp) -> float | None:
     return float(min(max(m, k.lo, -top), k.hi, top))
 
 
-def screen(ctx, base, prior, hyps, fit_idx, quick) -> tuple[list[Screened], float]:
+def screen(ctx, base, prior, hyps, fit_idx) -> tuple[list[Screened], float]:
     """Every hypothesis on top of `prior` (already fitted ones), at the screening step:
     its coarse grid, plus the Gauss-Newton estimate from a finite-difference probe
     (which catches a small recalibration that falls between grid points)."""
@@ -157,6 +216,8 @@ def screen(ctx, base, prior, hyps, fit_idx, quick) -> tuple[list[Screened], floa
         vals = grid + ([probe] if probe is not None and probe not in grid else [])
         evs = evaluate_values(ctx, base, prior_h + [h], [prior_v + [g] for g in vals], fit_idx, SCREEN_TIMESTEP_S)
         pts_of[h.key] = [(g, ev.score) for g, ev in zip(vals, evs)]
+        if ctx.progress is not None:
+            ctx.progress.update(1)
         if probe is not None and not evs[vals.index(probe)].failed and not base_ev.failed:
             v = _gauss_newton(h, probe, r0, evs[vals.index(probe)].vector(ctx.targets))
             if v is not None and v not in vals:
@@ -208,10 +269,12 @@ def _starts(s: Screened, prior_v: list, rng) -> list[list[float]]:
     return starts
 
 
-def run_stage(ctx, base, prior, hyps, fit_idx, held_idx, quick, stage, base_fit_score, base_held_score,
-              dt, rng, earlier=None):
-    """Screen, refine and judge the hypotheses on top of `prior` [(Hypothesis, value)]."""
-    screened, _ = screen(ctx, base, prior, hyps, fit_idx, quick)
+def run_stage(ctx, base, *, prior, hyps, fit_idx, judge_idx, quick, stage, base_fit_score, base_judge_score,
+              dt, rng, earlier=None, on_refine=None):
+    """Screen, refine and judge the hypotheses on top of `prior` [(Hypothesis, value)].
+
+    `on_refine(n)` is told how many hypotheses will be refined (for the progress bar)."""
+    screened, _ = screen(ctx, base, prior, hyps, fit_idx)
     n_refine = 2 if quick else 3
     # a screening gain below half the acceptance penalty cannot become an accepted
     # explanation: not worth a least-squares fit
@@ -222,43 +285,62 @@ def run_stage(ctx, base, prior, hyps, fit_idx, held_idx, quick, stage, base_fit_
     if sim_first:     # physics says these are near-equivalent on a valve: refine the whole family
         family = next((f for f in FAMILIES if sim_first[0].hypothesis.key in f), ())
         sim_first += [s for s in sims if s.hypothesis.key in family and s not in sim_first]
-    to_refine = sorted(sim_first + cheap, key=lambda s: s.best_score)
+    to_refine = [s for s in sorted(sim_first + cheap, key=lambda s: s.best_score) if s.best_score < s.baseline]
+    if on_refine is not None:
+        on_refine(len(to_refine))
     prior_h = [h for h, _ in prior]
     prior_v = [v for _, v in prior]
     nfev = 10 if quick else 15
     judged = []
     for s in to_refine:
-        if s.best_score >= s.baseline:       # nothing on the grid improved the fit split
-            continue
-        hyps_joint = prior_h + [s.hypothesis]
-        starts = _starts(s, prior_v, rng)
+        comps = list(s.hypothesis.companions)
+        hyps_joint = prior_h + [s.hypothesis] + comps
+        extra = [_start_of(c) for c in comps]
+        starts = [v + extra for v in _starts(s, prior_v, rng)]
         if earlier and s.hypothesis.key in earlier:      # its own fit of an earlier stage
-            starts.append(prior_v + [earlier[s.hypothesis.key]])
+            starts.append(prior_v + [earlier[s.hypothesis.key]] + extra)
         res = fit(ctx, base, hyps_joint, starts, fit_idx, dt, max_nfev=nfev)
-        held_ev = evaluate_values(ctx, base, hyps_joint, [list(res.values)], held_idx, dt,
-                                  shift=res.evaluation.shift)[0]
-        judged.append(Candidate(res, held_ev.score, base_held_score, base_fit_score, screened=s,
-                                heldout_eval=held_ev))
+        judge_ev = evaluate_values(ctx, base, hyps_joint, [list(res.values)], judge_idx, dt,
+                                   shift=res.evaluation.shift)[0]
+        judged.append(Candidate(res, judge_ev.score, base_judge_score, base_fit_score, screened=s,
+                                heldout_eval=judge_ev))
+        if ctx.progress is not None:
+            ctx.progress.update(1)
     share = MIN_SHARE[min(stage, len(MIN_SHARE) - 1)]
     for c in judged:
         excess = max(c.heldout_base - 1.0, 0.0)
-        need = max(PENALTY_PER_PARAMETER * 1, share * excess)
+        n_new = 1 + len(c.screened.hypothesis.companions)
+        need = max(PENALTY_PER_PARAMETER * n_new, share * excess)
         fit_gain = c.fit_base - c.fit.score
+        # what a score below 1 buys is noise and the model-form floor: no parameter is bought there
+        gain = c.heldout_base - max(c.heldout_score, 1.0)
         if not math.isfinite(c.heldout_score):
-            c.why = "the fitted model could not be simulated on the held-out recordings"
+            c.why = "the fitted model could not be simulated on the selection recordings"
         elif fit_gain <= 0:
             c.why = "does not improve the fit split"
-        elif c.gain < need:
-            rel = c.gain / excess if excess > 0 else 0.0
-            c.why = (f"held-out score {c.heldout_base:.3g} -> {c.heldout_score:.3g}: removes "
+        elif excess <= 0:
+            c.why = (f"the model already agrees with the selection recordings within noise and the model-form "
+                     f"floor (score {c.heldout_base:.3g} <= 1); {c.heldout_score:.3g} would absorb model-form error")
+        elif gain < need:
+            rel = gain / excess if excess > 0 else 0.0
+            c.why = (f"selection score {c.heldout_base:.3g} -> {c.heldout_score:.3g}: removes "
                      f"{100 * max(rel, 0):.0f} % of the excess (needs {100 * share:.0f} % and "
                      f">= {PENALTY_PER_PARAMETER} per parameter)")
         else:
             c.accepted = True
-            c.why = (f"held-out score {c.heldout_base:.3g} -> {c.heldout_score:.3g} "
+            c.why = (f"selection score {c.heldout_base:.3g} -> {c.heldout_score:.3g} "
                      f"({_share_words(c.gain, excess)} of the excess removed)")
     judged.sort(key=lambda c: c.heldout_score)
     return screened, judged
+
+
+def _start_of(h) -> float:
+    """Start value of a companion knob: its nominal value, else its grid's geometric middle."""
+    k = h.knob
+    if k.nominal is not None:
+        return k.nominal
+    grid = sorted(g for g in k.grid if g > 0) if k.log else sorted(k.grid)
+    return grid[len(grid) // 2]
 
 
 def _share_words(gain: float, excess: float) -> str:

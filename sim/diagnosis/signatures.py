@@ -23,6 +23,8 @@ from scipy.optimize import minimize_scalar
 
 from .residuals import predicted_on_grid
 
+__all__ = ["MIN_SHARE", "signatures"]
+
 MIN_SHARE = 0.5
 
 
@@ -88,7 +90,7 @@ def signatures(targets, ev, preds, indices, sig: str, min_frequency: float | Non
                           f"signal vs {100 * coef[0]:+.2f} % near zero"})
     X, R = [], []
     for tg, y, r in items:
-        tt = tg.t / tg.t[-1]
+        tt = tg.grid / tg.grid[-1]
         X.append(np.column_stack([tg.band.apply(y), tg.band.apply(tt * y)]))
         R.append(r)
     share, coef = _lstsq_share(R, X)

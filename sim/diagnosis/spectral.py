@@ -34,7 +34,14 @@ def line_fit(t: np.ndarray, y: np.ndarray, freqs, constant: bool = True) -> tupl
         w = 2 * np.pi * f * t
         cols += [np.cos(w), np.sin(w)]
     X = np.column_stack(cols)
-    coef, *_ = np.linalg.lstsq(X, np.asarray(y, dtype=float), rcond=None)
+    y = np.asarray(y, dtype=float)
+    G = X.T @ X
+    try:           # normal equations: the lines are well separated over the records fitted
+        coef = np.linalg.solve(G, X.T @ y)
+        if not np.all(np.isfinite(coef)):
+            raise np.linalg.LinAlgError
+    except np.linalg.LinAlgError:
+        coef, *_ = np.linalg.lstsq(X, y, rcond=None)
     k = 1 if constant else 0
     c0 = coef[0] if constant else 0.0
     return c0, coef[k::2] - 1j * coef[k + 1::2]
