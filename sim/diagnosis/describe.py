@@ -270,6 +270,8 @@ def describe(rec, full_stroke: float) -> RecordingInfo:
                              lines_hz=(), band_hz=_energy_band(t, y), **base)
 
     span_m = float(tm[-1] - tm[0])
+    band, monotone = _zero_crossing_band(tm, ym)
+    chirp = monotone and band[1] > 1.5 * max(band[0], 1e-9)
     if len(tm) >= 16 and span_m > 0:
         f = dominant_frequency(tm, ym)
         mean, c, sse = sine_fit_sse(tm, ym, f)
@@ -278,7 +280,7 @@ def describe(rec, full_stroke: float) -> RecordingInfo:
             f = nice_frequency(f)
             return RecordingInfo(kind="sine", amplitude_frac=abs(c) / full_stroke, frequency_hz=f, lines_hz=(f,),
                                  band_hz=(f, f), **base)
-        lines, r2 = _lines(tm, ym)
+        lines, r2 = _lines(tm, ym) if not chirp else ([], 0.0)
         if len(lines) >= 2 and r2 >= _FIT_MIN_R2:
             f_base = _base_frequency(lines, span_m)
             if f_base is not None:
@@ -287,8 +289,7 @@ def describe(rec, full_stroke: float) -> RecordingInfo:
             peak = 0.5 * float(np.ptp(ym))
             return RecordingInfo(kind="multisine", amplitude_frac=peak / full_stroke, frequency_hz=f_base,
                                  lines_hz=tuple(lines), band_hz=(min(lines), max(lines)), **base)
-    band, monotone = _zero_crossing_band(tm, ym)
-    if monotone and band[1] > 1.5 * max(band[0], 1e-9):
+    if chirp:
         return RecordingInfo(kind="chirp", amplitude_frac=0.5 * span / full_stroke, frequency_hz=None, lines_hz=(),
                              band_hz=band, **base)
     if len(ym) > 8:

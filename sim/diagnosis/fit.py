@@ -90,11 +90,14 @@ def build_spec(base, hyps, values):
     return spec
 
 
-def evaluate_values(ctx: Context, base, hyps, values_list, indices, dt, shift=None) -> list[Evaluation]:
-    """Evaluations of several value sets of the same hypotheses (one batch)."""
+def evaluate_values(ctx: Context, base, hyps, values_list, indices, dt, shift=None, *,
+                    full: bool = False) -> list[Evaluation]:
+    """Evaluations of several value sets of the same hypotheses (one batch); `full` also
+    computes the physical residuals (residuals.evaluate)."""
+    del shift
     specs = [build_spec(base, hyps, vals) for vals in values_list]
     preds = ctx.replayer.predict(specs, indices, dt)
-    return [evaluate(ctx.targets, p, indices, shift) for p in preds]
+    return [evaluate(ctx.targets, p, indices, full=full) for p in preds]
 
 
 def _autocorr_time(r: np.ndarray, max_lag: int = 50) -> float:

@@ -178,22 +178,41 @@ class RecordedCommand:
     jumps: tuple = ()           # sample index i of each jump (between i-1 and i)
     early: tuple = ()           # per jump: True = the new value right after t[i-1]
 
+    def __post_init__(self):
+        if len(self.t) >= 3:
+            object.__setattr__(self, "_m", _slopes(self.t, self.u, self.jumps))
+
     def __call__(self, x):
         x = np.asarray(x, dtype=float)
+        key = (x.shape, float(x.flat[0]), float(x.flat[-1])) if x.size else None
+        memo = getattr(self, "_memo", None)
+        if memo is not None and key is not None and memo[0] == key:
+            return memo[1].copy()
+        out = self._evaluate(x)
+        if key is not None and x.size > 64:      # the simulator asks twice for the same grid
+            object.__setattr__(self, "_memo", (key, out.copy()))
+        return out
+
+    def _evaluate(self, x):
         t, u = self.t, self.u
         n = len(t)
         if n < 3:
             return np.interp(x, t, u)
-        m = _slopes(t, u, self.jumps)
+        m = self._m
         j = np.clip(np.searchsorted(t, x, side="right") - 1, 0, n - 2)
         h = t[j + 1] - t[j]
         s = np.clip((x - t[j]) / h, 0.0, 1.0)
         h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
         out = h00 * u[j] + h10 * h * m[j] + h01 * u[j + 1] + h11 * h * m[j + 1]
-        for k, i in enumerate(self.jumps):
-            inside = (x > t[i - 1]) & (x < t[i])
-            early = self.early[k] if k < len(self.early) else False
-            out[inside] = u[i] if early else u[i - 1]
+        if self.jumps:
+            starts = np.asarray(self.jumps)
+            k = np.searchsorted(t[starts], x, side="left")        # the jump whose sample is next
+            ok = k < len(starts)
+            kk = np.where(ok, k, 0)
+            i = starts[kk]
+            inside = ok & (x > t[i - 1]) & (x < t[i])
+            early = np.array([self.early[q] if q < len(self.early) else False for q in range(len(starts))])
+            out = np.where(inside, np.where(early[kk], u[i], u[i - 1]), out)
         out = np.where(x <= t[0], u[0], out)
         return np.where(x >= t[-1], u[-1], out)
 

@@ -35,7 +35,7 @@ import numpy as np
 
 from .describe import RecordingInfo, steady_window
 from .highband import HighBand, band_powers, hf_block, high_band, noise_powers
-from .noise import (MAX_SHIFT_S, MODEL_FORM_FLOOR, BandLimit, Excess, NoiseSpectrum, band_limit, extend_low,
+from .noise import (MODEL_FORM_FLOOR, BandLimit, Excess, NoiseSpectrum, band_limit, extend_low,
                     mean_spectrum,
                     pooled, spectral_noise_sigma, spectrum_from_segments, white_noise_sigma, white_spectrum)
 from .nuisance import (BlockNuisances, HumSearch, find_mains, hum_lines, line_basis, mostly_nuisance,
@@ -184,7 +184,7 @@ class Evaluation:
     def block_slices(self, targets: list[Target]) -> list[tuple[tuple, slice]]:
         out, start = [], 0
         for key, b in self.blocks.items():
-            n = len(b.residual[:: targets[key[0]].band.decimation])
+            n = len(b.whitened[:: targets[key[0]].band.decimation])
             out.append((key, slice(start, start + n)))
             start += n
         for key, b in self.hf.items():
@@ -249,67 +249,47 @@ def _rows(tg: Target, pred, sig: str, rate: bool = True) -> tuple:
     if not rate:
         return (r,)
     dy = np.gradient(y, pred.t) if len(y) > 1 else np.zeros_like(y)
-    return r, tg.to_grid(np.interp(tg.t, pred.t, dy))
+    return r, tg.to_grid(np.interp(tg.t, pred.t, dy))  # the rate, for a time shift (unused: MAX_SHIFT_S = 0)
 
 
-def evaluate(targets: list[Target], preds: list, indices: list[int], shift: float | None = None) -> Evaluation:
-    """Compare predictions with the recordings `indices`.
+def evaluate(targets: list[Target], preds: list, indices: list[int], shift: float | None = None, *,
+             full: bool = True) -> Evaluation:
+    """Compare predictions with the recordings `indices`: the offsets and hum lines are
+    profiled out by least squares (generalised, on the whitened residual).
 
-    shift=None fits the common time shift s (|s| <= MAX_SHIFT_S) jointly with
-    the offsets and hum lines (generalised least squares on the whitened
-    residual); the predictions are read at t - s."""
+    `full=False` computes only what a fit needs (the whitened residual, its score
+    and vector), not the physical residual that NRMSE, structure and figures read.
+    `shift` is kept for the callers that pass one; no time shift is applied
+    (noise.MAX_SHIFT_S = 0 says why)."""
+    del shift
     if any(p is None for p in preds):
         return Evaluation(0.0, {}, failed=True)
-    fit_shift = shift is None and MAX_SHIFT_S > 0
-    per = 2 if fit_shift else 1
-    parts = {}
+    blocks = {}
     for i, pred in zip(indices, preds):
         tg = targets[i]
         if not tg.signals:
             continue
-        rows = []
-        for sig in tg.signals:
-            rows.extend(_rows(tg, pred, sig, rate=fit_shift))
+        rows = [_rows(tg, pred, sig, rate=False)[0] for sig in tg.signals]
         n = len(tg.grid)
         spec, m, pad = tg.band.spectrum(np.vstack(rows))
-        H = tg.band.response(m)
+        gains = np.vstack([tg.white[sig].gain for sig in tg.signals])
+        white = tg.band.back(spec * gains, m, pad, n)
+        phys = tg.band.back(spec * tg.band.response(m), m, pad, n) if full else None
         for k, sig in enumerate(tg.signals):
-            G = tg.white[sig].gain
-            rows_k = spec[per * k:per * k + per]
-            phys = tg.band.back(rows_k * H, m, pad, n)
-            white = tg.band.back(rows_k * G, m, pad, n)
-            Q, _ = tg.basis[sig]
-            Qw = tg.white[sig].basis
-            c, cw = Q.T @ phys[0], Qw.T @ white[0]
-            if fit_shift:
-                cd, cwd = Q.T @ phys[1], Qw.T @ white[1]
-                parts[i, sig] = (phys[0] - Q @ c, c, phys[1] - Q @ cd, cd, white[0] - Qw @ cw, white[1] - Qw @ cwd)
+            wt = tg.white[sig]
+            wres = white[k] - wt.basis @ (wt.basis.T @ white[k])
+            n_dof, noise_dof = tg.noise_dof(sig)
+            if full:
+                Q, _ = tg.basis[sig]
+                c = Q.T @ phys[k]
+                res = phys[k] - Q @ c
+                ms = float(np.mean(res**2))
             else:
-                zero = np.zeros(n)
-                parts[i, sig] = (phys[0] - Q @ c, c, zero, np.zeros_like(c), white[0] - Qw @ cw, zero)
-    if shift is None and not fit_shift:
-        shift = 0.0
-    if shift is None:
-        num = den = 0.0
-        for (i, sig), (_, _, _, _, rw, dw) in parts.items():
-            if targets[i].info.experiment != "digital":
-                continue
-            w2 = targets[i].weight(sig) ** 2 / len(rw)
-            num += w2 * float(rw @ dw)
-            den += w2 * float(dw @ dw)
-        shift = float(np.clip(-num / den, -MAX_SHIFT_S, MAX_SHIFT_S)) if den > 0 else 0.0
-    blocks = {}
-    for (i, sig), (r, c, d, cd, rw, dw) in parts.items():
-        tg = targets[i]
-        s = shift_for(tg, shift)
-        res = r + s * d
-        wres = rw + s * dw
-        wt = tg.white[sig]
-        n_dof, noise_dof = tg.noise_dof(sig)
-        ex = Excess(float(np.mean(res**2)), tg.noise_ms(sig), tg.rms[sig] ** 2, n_dof, noise_dof, len(res),
-                    float(np.mean(wres**2)), wt.noise_ms, wt.dof)
-        blocks[i, sig] = Block(i, sig, res, ex, tg.weight(sig), c + s * cd, wres)
-    return Evaluation(shift, blocks, hf=_hf_blocks(targets, preds, indices))
+                res, c, ms = None, None, math.nan
+            ex = Excess(ms, tg.noise_ms(sig), tg.rms[sig] ** 2, n_dof, noise_dof, n, float(np.mean(wres**2)),
+                        wt.noise_ms, wt.dof)
+            blocks[i, sig] = Block(i, sig, res, ex, tg.weight(sig), c, wres)
+    return Evaluation(0.0, blocks, hf=_hf_blocks(targets, preds, indices))
 
 
 def _hf_blocks(targets, preds, indices) -> dict:

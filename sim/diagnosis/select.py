@@ -16,7 +16,9 @@ held-out recording at all and the judgement is in-sample.
 Per stage (forward selection, at most MAX_EFFECTS hypotheses in the model):
 
 1. screen every hypothesis on a coarse grid of its knob (one rollout batch per
-   hypothesis at the 50 us screening step, fit split);
+   hypothesis at the 50 us screening step, fit split); the grid's farthest point
+   goes first, and a hypothesis that even there changes the score by less than
+   RELEVANCE (a tenth of the acceptance penalty) is not screened further;
 2. refine the most promising (and every sensor hypothesis: they cost no
    rollout) by least squares at the certified 25 us step, with the further
    knobs of the same effect (`companions`) fitted jointly;
@@ -66,6 +68,7 @@ FAMILIES = (
     frozenset({"sensor_delay[x]", "sensor_lowpass[x]"}),
     frozenset({"sensor_delay[theta]", "sensor_lowpass[theta]"}),
 )
+RELEVANCE = 0.05            # score change at the grid's farthest point below which a hypothesis is skipped
 REFINE_SHARE = 0.3           # refine a simulated hypothesis whose screening gain is >= 30 % of the best's
 EQUIVALENT_SHARE = 0.1        # two hypotheses within 10 % of the best one's gain are "equally good"
 
@@ -212,10 +215,24 @@ def screen(ctx, base, prior, hyps, fit_idx) -> tuple[list[Screened], float]:
     pts_of, gn = {}, {}
     for h in hyps:
         grid = list(h.knob.grid)
+        if h.needs_simulation and not h.rugged:
+            # relevance: the grid's farthest point first; an effect that changes the fit split's
+            # score by less than RELEVANCE even there cannot be worth its parameter
+            far = _farthest(h)
+            ev_far = evaluate_values(ctx, base, prior_h + [h], [prior_v + [far]], fit_idx, SCREEN_TIMESTEP_S)[0]
+            if not ev_far.failed and abs(ev_far.score - baseline) < RELEVANCE:
+                pts_of[h.key] = [(far, ev_far.score)]
+                if ctx.progress is not None:
+                    ctx.progress.update(1)
+                continue
+            grid = [g for g in grid if g != far]
+            pts_of[h.key] = [(far, ev_far.score)]
+        else:
+            pts_of[h.key] = []
         probe = _probe(h)
         vals = grid + ([probe] if probe is not None and probe not in grid else [])
         evs = evaluate_values(ctx, base, prior_h + [h], [prior_v + [g] for g in vals], fit_idx, SCREEN_TIMESTEP_S)
-        pts_of[h.key] = [(g, ev.score) for g, ev in zip(vals, evs)]
+        pts_of[h.key] += [(g, ev.score) for g, ev in zip(vals, evs)]
         if ctx.progress is not None:
             ctx.progress.update(1)
         if probe is not None and not evs[vals.index(probe)].failed and not base_ev.failed:
@@ -227,7 +244,7 @@ def screen(ctx, base, prior, hyps, fit_idx) -> tuple[list[Screened], float]:
         specs = [build_spec(base, prior_h + [h], prior_v + [gn[h.key]]) for h in todo]
         preds = ctx.replayer.predict(specs, fit_idx, SCREEN_TIMESTEP_S)
         for h, p in zip(todo, preds):
-            pts_of[h.key].append((gn[h.key], evaluate(ctx.targets, p, fit_idx).score))
+            pts_of[h.key].append((gn[h.key], evaluate(ctx.targets, p, fit_idx, full=False).score))
     out = []
     for h in hyps:
         pts = pts_of[h.key]
@@ -235,6 +252,16 @@ def screen(ctx, base, prior, hyps, fit_idx) -> tuple[list[Screened], float]:
         out.append(Screened(h, pts, g_best, s_best, baseline))
     out.sort(key=lambda s: s.best_score)
     return out, baseline
+
+
+def _farthest(h) -> float:
+    """The screening grid's value farthest from no effect (in the knob's own scale)."""
+    k = h.knob
+    if k.nominal is not None:
+        return max(k.grid, key=lambda g: abs(k.to_z(g) - k.to_z(k.nominal)))
+    if k.log:
+        return max(k.grid)
+    return max(k.grid, key=abs)
 
 
 def _vertex(s: Screened) -> float:

@@ -16,7 +16,7 @@ import math
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-__all__ = ["line_fit", "harmonics", "dominant_frequency", "sine_fit_sse", "psd", "nice_frequency",
+__all__ = ["line_fit", "harmonic_fit", "harmonics", "dominant_frequency", "sine_fit_sse", "psd", "nice_frequency",
            "mad_sigma"]
 
 _MAD_TO_SIGMA = 1.0 / 0.6744897501960817
@@ -29,11 +29,13 @@ def line_fit(t: np.ndarray, y: np.ndarray, freqs, constant: bool = True) -> tupl
     (lines x signals)."""
     t = np.asarray(t, dtype=float)
     freqs = np.atleast_1d(np.asarray(freqs, dtype=float))
-    cols = [np.ones_like(t)] if constant else []
-    for f in freqs:
-        w = 2 * np.pi * f * t
-        cols += [np.cos(w), np.sin(w)]
-    X = np.column_stack(cols)
+    k = 1 if constant else 0
+    X = np.empty((len(t), k + 2 * len(freqs)))
+    if constant:
+        X[:, 0] = 1.0
+    w = np.outer(t, 2 * np.pi * freqs)
+    X[:, k::2] = np.cos(w)
+    X[:, k + 1::2] = np.sin(w)
     y = np.asarray(y, dtype=float)
     G = X.T @ X
     try:           # normal equations: the lines are well separated over the records fitted
@@ -42,9 +44,32 @@ def line_fit(t: np.ndarray, y: np.ndarray, freqs, constant: bool = True) -> tupl
             raise np.linalg.LinAlgError
     except np.linalg.LinAlgError:
         coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-    k = 1 if constant else 0
     c0 = coef[0] if constant else 0.0
     return c0, coef[k::2] - 1j * coef[k + 1::2]
+
+
+def harmonic_fit(t: np.ndarray, y: np.ndarray, f: float, ks) -> np.ndarray:
+    """Complex amplitudes at the harmonics ks * f of y (1-D or signals as columns) over
+    a window of whole periods: by one FFT when the samples are uniform and a period
+    holds a whole number of them (the harmonics are then exactly orthogonal DFT bins
+    and the least-squares fit is the DFT), else by least squares (line_fit)."""
+    t = np.asarray(t, dtype=float)
+    ks = np.asarray(ks, dtype=int)
+    n = len(t)
+    if n > 2:
+        dt = (t[-1] - t[0]) / (n - 1)
+        m = 1.0 / (f * dt)
+        uniform = np.max(np.abs(np.diff(t) - dt)) <= 1e-6 * dt
+        if uniform and abs(m - round(m)) < 1e-6 * m:
+            m = int(round(m))
+            P = n // m
+            if P >= 1 and ks.max() * P < (P * m) // 2:
+                seg = np.asarray(y, dtype=float)[-P * m:]
+                spec = np.fft.rfft(seg, axis=0) * (2.0 / (P * m))
+                phase = np.exp(-2j * np.pi * f * np.outer(ks, [t[-P * m]])) if spec.ndim > 1 else \
+                    np.exp(-2j * np.pi * f * ks * t[-P * m])
+                return spec[ks * P] * phase
+    return line_fit(t, y, ks * f)[1]
 
 
 def harmonics(t: np.ndarray, y: np.ndarray, f: float, n: int = 7) -> np.ndarray:

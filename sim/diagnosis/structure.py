@@ -50,7 +50,7 @@ from scipy.stats import norm
 
 from .describe import RecordingInfo, steady_window
 from .noise import MODEL_FORM_FLOOR, Z_SIGNIFICANT, BandLimit, NoiseSpectrum
-from .spectral import line_fit
+from .spectral import harmonic_fit
 
 __all__ = ["STRUCTURE_Z", "ResidualBlock", "Component", "Structure", "components", "remaining",
            "residual_blocks", "z_of_f"]
@@ -181,7 +181,7 @@ def _periodic_components(b: ResidualBlock) -> list[Component]:
     ks = np.arange(1, int(top // f0) + 1)
     if len(ks) == 0:
         return []
-    _, both = line_fit(tw, np.column_stack([b.residual[m], b.model[m]]), ks * f0)
+    both = harmonic_fit(tw, np.column_stack([b.residual[m], b.model[m]]), f0, ks)
     c_res, c_mod = both[:, 0], both[:, 1]
     excited = {int(round(g / f0)) for g in info.lines_hz} & set(ks.tolist())
     periodic = np.real(np.exp(2j * np.pi * np.outer(tw, ks * f0)) @ c_res)
