@@ -14,6 +14,8 @@ never from its file name or free-text description.
    - `multisine`: a few lines (found one by one, each refined by least
      squares) explain >= 98 %; periodic when the lines are harmonics of one
      base frequency (a triangle wave is a multisine too);
+   - `periodic`: any other shape that repeats (a square or a triangle wave):
+     the record shifted by one period lies on itself to 2 % of its variance;
    - `chirp`: the zero-crossing frequency sweeps by more than 1.5x;
    - `ramp`: piecewise linear (second differences vanish but at a few corners);
    - `rest`: no motion at all; `other`: anything else.
@@ -35,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from .spectral import dominant_frequency, line_fit, mad_sigma, nice_frequency, sine_fit_sse
+from .spectral import dominant_frequency, harmonic_fit, line_fit, mad_sigma, nice_frequency, sine_fit_sse
 
 __all__ = ["RecordingInfo", "describe", "steady_window", "SETTLE_S", "REST_MIN_S"]
 
@@ -55,7 +57,7 @@ class RecordingInfo:
 
     name: str
     experiment: str                 # "digital" | "valve"
-    kind: str                       # sine | multisine | step | staircase | chirp | ramp | rest | other
+    kind: str                       # sine | multisine | periodic | step | staircase | chirp | ramp | rest | other
     amplitude_frac: float           # sine amplitude, step height, else half the motion's span / stroke
     frequency_hz: float | None      # the base frequency of a periodic recording
     lines_hz: tuple                 # excited lines (sine: (f,); multisine: its lines)
@@ -72,7 +74,7 @@ class RecordingInfo:
 
     @property
     def periodic(self) -> bool:
-        return self.frequency_hz is not None and self.kind in ("sine", "multisine")
+        return self.frequency_hz is not None and self.kind in ("sine", "multisine", "periodic")
 
     @property
     def label(self) -> str:
@@ -83,6 +85,8 @@ class RecordingInfo:
             where = f" about {100 * self.mean_frac:+.0f} %"
         if self.kind == "sine":
             text = f"sine {a}{where}, {self.frequency_hz:g} Hz"
+        elif self.kind == "periodic":
+            text = f"periodic {a}{where}, {self.frequency_hz:g} Hz ({len(self.lines_hz)} harmonics)"
         elif self.kind == "multisine":
             text = f"multisine {a}{where}, {len(self.lines_hz)} lines {min(self.lines_hz):g}-{max(self.lines_hz):g} Hz"
         elif self.kind == "chirp":
@@ -191,6 +195,27 @@ def _base_frequency(lines: list[float], span: float) -> float | None:
     return None
 
 
+def _period_of(t, y, f_dominant) -> float | None:
+    """The base frequency of a periodic motion (a square or triangle wave, any repeated
+    shape): the candidate f_dominant / k (k = 1..4) whose period shifts the record onto
+    itself, y(t + P) = y(t), to within 2 % of its variance, with at least _MIN_PERIODS
+    periods in the record."""
+    var = float(np.var(y))
+    span = float(t[-1] - t[0])
+    if var <= 0 or f_dominant <= 0:
+        return None
+    for k in range(1, 5):
+        f = f_dominant / k
+        P = 1.0 / f
+        if span * f < _MIN_PERIODS:
+            break
+        m = t + P <= t[-1]
+        d = np.interp(t[m] + P, t, y) - y[m]
+        if m.sum() > 8 and float(np.mean(d**2)) < 0.04 * var:
+            return f
+    return None
+
+
 def _zero_crossing_band(t, y):
     yc = y - np.median(y)
     s = np.signbit(yc)
@@ -289,6 +314,16 @@ def describe(rec, full_stroke: float) -> RecordingInfo:
             peak = 0.5 * float(np.ptp(ym))
             return RecordingInfo(kind="multisine", amplitude_frac=peak / full_stroke, frequency_hz=f_base,
                                  lines_hz=tuple(lines), band_hz=(min(lines), max(lines)), **base)
+        f_base = _period_of(tm, ym, f)
+        if f_base is not None:
+            ks = np.arange(1, max(2, int((0.45 * fs) // f_base)))[:60]
+            c = harmonic_fit(tm[tm >= tm[-1] - math.floor(span_m * f_base) / f_base], ym[tm >= tm[-1] - math.floor(
+                span_m * f_base) / f_base], f_base, ks)
+            big = [int(k) for k, ck in zip(ks, c) if abs(ck) >= 0.01 * np.max(np.abs(c))]
+            lines = tuple(nice_frequency(k * f_base) for k in big[:_MAX_LINES])
+            return RecordingInfo(kind="periodic", amplitude_frac=0.5 * float(np.ptp(ym)) / full_stroke,
+                                 frequency_hz=nice_frequency(f_base), lines_hz=lines, band_hz=(min(lines), max(lines)),
+                                 **base)
     if chirp:
         return RecordingInfo(kind="chirp", amplitude_frac=0.5 * span / full_stroke, frequency_hz=None, lines_hz=(),
                              band_hz=band, **base)

@@ -52,7 +52,7 @@ from .result import Diagnosis, Explanation, FitFigures, RecordingSummary, Reject
 from .select import EQUIVALENT_SHARE, MAX_EFFECTS, MIN_SHARE, PENALTY_PER_PARAMETER, run_stage, split
 from .signatures import MIN_SHARE as SIGNATURE_MIN_SHARE
 from .signatures import signatures
-from .structure import STRUCTURE_Z, remaining, residual_blocks
+from .structure import STRUCTURE_Z, Structure, remaining, residual_blocks
 
 __all__ = ["PARTIAL_SHARE", "Outcome", "diagnose", "mismatch_findings"]
 
@@ -117,6 +117,33 @@ def mismatch_findings(ev, targets) -> list[dict]:
             out.append({"scope": targets[i].info.name, "signal": sig, "band": "above the comparison band",
                         "excess_nrmse": rounded(b.excess_nrmse), "tolerance": RECORDING_TOLERANCE})
     return out
+
+
+def _structure_of(targets, ev, preds, indices) -> list:
+    """structure.remaining of an evaluation, plus, for a block whose whole residual exceeds
+    noise and tolerance but that no component singles out, an `excess` entry: a finding
+    is never left without its place in `remaining`."""
+    found = remaining(residual_blocks(targets, ev, preds, indices))
+    named = {(s.signal, r) for s in found for r in s.recordings}
+    extra = {}
+    for (i, sig), b in ev.blocks.items():
+        name = targets[i].info.name
+        if b.excess.exceeds(RECORDING_TOLERANCE) and (sig, name) not in named:
+            extra.setdefault(sig, []).append((targets[i], b))
+    for sig, items in extra.items():
+        ref = math.sqrt(sum(b.excess.reference_ms for _, b in items))
+        size = math.sqrt(sum(max(b.excess.mean_square - b.excess.noise_mean_square, 0.0) for _, b in items)) / ref
+        noise = math.sqrt(sum(b.excess.noise_mean_square for _, b in items)) / ref
+        labels = sorted({tg.info.label for tg, _ in items})
+        found.append(Structure(sig, "excess", tuple(sorted(tg.info.name for tg, _ in items)), tuple(labels),
+                               (0.0, items[0][0].band.cutoff_hz),
+                               f"{sig}: residual above noise and tolerance over the whole of {', '.join(labels)}, "
+                               f"spread over the band (no single harmonic, band or stretch of time stands out)",
+                               size, noise, max(b.excess.z for _, b in items),
+                               tuple({"recording": tg.info.name, "size_nrmse": rounded(b.excess.excess_nrmse),
+                                      "noise_nrmse": rounded(b.excess.noise_nrmse), "z": rounded(b.excess.z, 3)}
+                                     for tg, b in items)))
+    return found
 
 
 def _nrmse_dict(ev):
@@ -219,7 +246,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
     preds = [preds_all[i] for i in compared]
     ev_nom = evaluate(targets, preds, compared)
     findings = mismatch_findings(ev_nom, targets)
-    structure_nom = remaining(residual_blocks(targets, ev_nom, preds, compared))
+    structure_nom = _structure_of(targets, ev_nom, preds, compared)
     features = block_features(targets, ev_nom, preds, compared, params)
     flagged = {f["signal"] for f in findings if not f.get("band")} | {s.signal for s in structure_nom}
     loc, overview = located([f for f in features if f.significant and f.signal in flagged]) if flagged else ([], {})
@@ -241,7 +268,8 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
         return _finish(diag, clock, timing, replayer, quick, recs, infos, targets, nominal, compared, outcome)
 
     # ------------------------------------------------------------------ naming it
-    sp = split([infos[i] for i in compared])
+    severity = [max((b.cost for (j, _), b in ev_nom.blocks.items() if j == i), default=0.0) for i in compared]
+    sp = split([infos[i] for i in compared], severity)
     fit_idx = [compared[k] for k in sp.fit]
     sel_idx = [compared[k] for k in sp.selection]
     test_idx = [compared[k] for k in sp.test]
@@ -293,7 +321,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
         alts = [c for c in accepted[1:] if c.gain >= (1.0 - EQUIVALENT_SHARE) * best.gain]
         stage_preds = replayer.predict([best.fit.spec], compared, dt)[0]
         stage_all = evaluate(targets, stage_preds, compared)
-        stage_structure = remaining(residual_blocks(targets, stage_all, stage_preds, compared))
+        stage_structure = _structure_of(targets, stage_all, stage_preds, compared)
         chosen.append((best, {"alternatives": alts, "before_all": before_all, "after_all": stage_all,
                               "after_preds": stage_preds,
                               "before_features": before_features, "before_judge": before_judge, "stage": stage}))
@@ -325,7 +353,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
                 final, final_preds = last.fit.spec, chosen[-1][1]["after_preds"]
             else:
                 final_eval = evaluate(targets, final_preds, compared)
-                final_structure = remaining(residual_blocks(targets, final_eval, final_preds, compared))
+                final_structure = _structure_of(targets, final_eval, final_preds, compared)
                 chosen[-1][1]["after_all"] = final_eval
     outcome.final, outcome.final_preds, outcome.final_eval = final, final_preds, final_eval
     outcome.candidates = candidates

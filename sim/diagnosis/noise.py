@@ -165,6 +165,14 @@ class NoiseSpectrum:
     dof: float = math.inf       # degrees of freedom of the in-band mean square it predicts
     floor: float = 0.0          # quantization floor [unit^2/Hz]
     band_dof: tuple = ()        # degrees of freedom of the density at each of `freqs`
+    replay: tuple = (0.0, 0.0)  # (power, time constant): the replay's own uncertainty, a Lorentzian
+
+    def with_replay(self, power: float, tau: float) -> "NoiseSpectrum":
+        """The same noise plus the replay's own uncertainty: `power` [unit^2] spread like the
+        response of a first-order lag of time constant `tau` (a one-sided Lorentzian)."""
+        return NoiseSpectrum(self.freqs, self.density, self.sample_rate_hz,
+                             self.source + ", with the replay's uncertainty at the input's jumps", self.dof,
+                             self.floor, self.band_dof, (power, tau))
 
     def dof_at(self, f: float) -> float:
         """Degrees of freedom of the density estimate near f (inf when not estimated)."""
@@ -178,6 +186,9 @@ class NoiseSpectrum:
         lf = np.log(np.maximum(self.freqs, 1e-9))
         ld = np.log(np.maximum(self.density, 1e-300))
         out = np.exp(np.interp(np.log(np.maximum(f, 1e-9)), lf, ld))
+        power, tau = self.replay
+        if power > 0:
+            out = out + power * 4.0 * tau / (1.0 + (2 * np.pi * f * tau) ** 2)
         return np.maximum(out, self.floor)
 
     @functools.cached_property

@@ -27,7 +27,6 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from ..commands import Sampled
 from ..effects import VOCABULARY, Effect
 from ..errors import NumericalInstability, Valve2dError
 from ..measurement import measured
@@ -148,7 +147,7 @@ def rest_started(run: Run) -> tuple[Run, float]:
     On the `valve` rig the imposed rotation is held at theta(0) instead."""
     p = run.params
     u0 = float(np.clip(run.command(np.zeros(1))[0], -p.full_stroke, p.full_stroke))
-    if _has_rest_command() and run.experiment == "digital":
+    if _has_rest_command():
         return replace(run, rest_command=u0), 0.0
     if u0 == 0.0 and not run.effects:
         return run, 0.0        # the null is the rest state of the effect-free valve
@@ -171,12 +170,15 @@ class RecordedCommand:
     recording cannot say whether the controller read the old or the new value:
     `early[j]` says which (the new value right after the sample before the jump,
     or only from the sample that shows it); the replay decides it on the nominal
-    model (Replayer.resolve_jumps), a nuisance of at most one controller period."""
+    model (Replayer.resolve_jumps), a nuisance of at most one controller period.
+    An imposed rotation (valve rig) has no controller instant to ask: its jumps
+    are put at the middle of their interval (`midpoint`), to half a sample."""
 
     t: np.ndarray
     u: np.ndarray
     jumps: tuple = ()           # sample index i of each jump (between i-1 and i)
     early: tuple = ()           # per jump: True = the new value right after t[i-1]
+    midpoint: bool = False      # every jump at the middle of its interval (no controller to ask)
 
     def __post_init__(self):
         if len(self.t) >= 3:
@@ -211,8 +213,12 @@ class RecordedCommand:
             kk = np.where(ok, k, 0)
             i = starts[kk]
             inside = ok & (x > t[i - 1]) & (x < t[i])
-            early = np.array([self.early[q] if q < len(self.early) else False for q in range(len(starts))])
-            out = np.where(inside, np.where(early[kk], u[i], u[i - 1]), out)
+            if self.midpoint:
+                new = x >= 0.5 * (t[i - 1] + t[i])
+            else:
+                early = np.array([self.early[q] if q < len(self.early) else False for q in range(len(starts))])
+                new = early[kk]
+            out = np.where(inside, np.where(new, u[i], u[i - 1]), out)
         out = np.where(x <= t[0], u[0], out)
         return np.where(x >= t[-1], u[-1], out)
 
@@ -275,8 +281,8 @@ class Prediction:
 def measure_signal(t: np.ndarray, y: np.ndarray, s: dict) -> np.ndarray:
     """y through the sensor model s (sim/measurement.py's law; low-pass where supported)."""
     kwargs = {}
-    if s["f"] > 0 and "corner_hz" in inspect.signature(measured).parameters:
-        kwargs["corner_hz"] = s["f"]
+    if s["f"] > 0 and "corner" in inspect.signature(measured).parameters:
+        kwargs["corner"] = s["f"]
     return measured(t, y, s["tau"], s["k"], **kwargs)
 
 
@@ -303,8 +309,11 @@ class Replayer:
         rec = self.recordings[i]
         t = rec.t - rec.t[0]
         if rec.experiment == "valve":
+            # the imposed rotation, as the theta sensor saw it undone; a jump of it happened
+            # somewhere in its sample interval: at the middle, to half a sample
             s = spec.sensor_of("theta")
-            command = Sampled(t - s["tau"], rec.theta / s["k"])
+            command = RecordedCommand(t - s["tau"], np.asarray(rec.theta, dtype=float) / s["k"],
+                                      self._jump_index.get(i, ()), midpoint=True)
         else:
             idx, early = self.jumps.get(i, ((), ()))
             all_jumps = self._jump_index.get(i, ())

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .describe import RecordingInfo, steady_window
+from ..laws import valve_time_constant
 from .highband import HighBand, band_powers, hf_block, high_band, noise_powers
 from .noise import (MODEL_FORM_FLOOR, BandLimit, Excess, NoiseSpectrum, band_limit, extend_low,
                     mean_spectrum,
@@ -73,6 +74,7 @@ class Target:
     rec_hf: dict = field(default_factory=dict)
     ripple_hf: dict = field(default_factory=dict)
     noise_hf: dict = field(default_factory=dict)    # signal -> noise power per high band
+    params: object = None                           # the nominal ValveParameters
     _noise_ms: dict = field(default_factory=dict)
 
     @property
@@ -128,9 +130,12 @@ def make_targets(recordings, infos, controller_period_s: float) -> list[Target]:
         rms = {sig: float(np.sqrt(np.mean(recorded[sig] ** 2))) for sig in measured}
         source = rec.theta if rec.experiment == "valve" else rec.u
         band = band_limit(info.sample_rate_hz, controller_period_s)
-        hb = high_band(band.cutoff_hz, info.sample_rate_hz, len(grid)) if info.uniform else None
+        # above the band only power is compared, and only where the replay can know it: not on
+        # irregular samples, and not where the input jumps (the power a jump puts there depends
+        # on where in its sample interval it happened, which the recording cannot tell)
+        hb = high_band(band.cutoff_hz, info.sample_rate_hz, len(grid)) if info.uniform and not info.jumps else None
         tg = Target(i, info, t, grid, recorded, measured, rms, band, np.asarray(source, dtype=float),
-                    signals=measured, hb=hb)
+                    signals=measured, hb=hb, params=rec.params)
         if hb is not None:
             tg.rec_hf = {sig: band_powers(hb, recorded[sig]) for sig in measured}
         out.append(tg)
@@ -428,6 +433,20 @@ def estimate_noise(targets: list[Target], preds: list, indices: list[int], contr
             spec = white_spectrum(sigma, tg.info.sample_rate_hz, "assumed white (level above the valve's response)",
                                   floor=floor)
         tg.noise[sig] = spec
+    # the valve rig's imposed jumps: where in its sample interval a jump happened is unknown
+    # (+-half a sample, uniform), and x answers a timing error d of a jump A with
+    # A d / tau_v exp(-t/tau_v): per jump A^2 T_s^2 / (24 tau_v) of energy, spread like a lag
+    for i in indices:
+        tg = targets[i]
+        if tg.info.experiment != "valve" or not tg.info.jumps or "x" not in tg.noise:
+            continue
+        p = tg.params
+        tau = valve_time_constant(p)
+        th = tg.to_grid(tg.inputs)
+        steps = [th[min(int(np.searchsorted(tg.grid, tj)), len(th) - 1)] - th[max(int(np.searchsorted(tg.grid, tj)) - 1, 0)]
+                 for tj in tg.info.jumps]
+        energy = sum((p.screw_lead * d) ** 2 for d in steps) * tg.sample_period**2 / (24.0 * tau)
+        tg.noise["x"] = tg.noise["x"].with_replay(energy / float(tg.grid[-1] - tg.grid[0]), tau)
     # 3. the whitened comparison; mostly nuisance? noise summary; the nominal model's high-band power
     for i, pred in zip(indices, preds):
         tg = targets[i]

@@ -4,8 +4,10 @@ report on a third.
 Split (three ways, `split`): the sine dwells lie on their amplitude x frequency
 grid and are dealt like a Latin square, (amplitude index + frequency index)
 mod 3, so that every amplitude and every frequency keeps recordings in each
-part; the other recordings (any command shape) are dealt in turn, ordered by
-kind, amplitude and a hash of their input, never by name. `fit` recordings
+part; the other recordings (any command shape) are dealt in turn, the most
+affected first (the nominal model's cost on them: each part sees the mismatch,
+whatever it is; no hypothesis is involved), then by kind, amplitude and a hash
+of their input, never by name. `fit` recordings
 fit the parameters (screening and least squares), `selection` recordings
 judge and choose between hypotheses, `test` recordings take no part in any
 choice: the improvement on them is the honest figure of docs/recordings.md
@@ -93,8 +95,10 @@ class Splits:
         return self.selection if self.selection else self.fit
 
 
-def split(infos) -> Splits:
-    """(fit, selection, test) recording indices (module docstring)."""
+def split(infos, severity=None) -> Splits:
+    """(fit, selection, test) recording indices (module docstring); `severity` (one
+    number per recording: how far the nominal model is off on it) orders the
+    non-dwell recordings before they are dealt, so that every part sees the mismatch."""
     n = len(infos)
     parts = ([], [], [])
     sines = [i for i, inf in enumerate(infos) if inf.kind == "sine"]
@@ -104,8 +108,10 @@ def split(infos) -> Splits:
         a = amps.index(round(infos[i].amplitude_frac, 3))
         f = freqs.index(round(infos[i].frequency_hz, 1))
         parts[(a + f) % 3].append(i)
+    sev = severity if severity is not None else [0.0] * n
     others = sorted((i for i, inf in enumerate(infos) if inf.kind != "sine"),
-                    key=lambda i: (infos[i].kind, round(infos[i].amplitude_frac, 3), infos[i].content_key))
+                    key=lambda i: (-round(sev[i], 6), infos[i].kind, round(infos[i].amplitude_frac, 3),
+                                   infos[i].content_key))
     start = min(range(3), key=lambda k: len(parts[k]))
     for k, i in enumerate(others):
         parts[(start + k) % 3].append(i)
