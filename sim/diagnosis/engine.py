@@ -41,7 +41,7 @@ from ..parameters import load_parameter_file
 from ..recording import effects_of, read_recording_set
 from .describe import describe
 from .discriminate import candidate_plan, discriminate
-from .fit import Context, evaluate_values, fit
+from .fit import Context, evaluate_values, fit, step_error
 from .hypotheses import vocabulary
 from .localize import block_features, high_band_located, located
 from .noise import MAX_SHIFT_S, MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE, Z_SIGNIFICANT
@@ -229,11 +229,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
                 not_compared.setdefault(tg.info.name, {})[sig] = f"mostly nuisance: {why}"
     nuisances = {tg.info.name: dict(tg.nuisances) for tg in targets}
     diag = Diagnosis("not_testable", nuisances=nuisances, not_compared=not_compared)
-    diag.command_timing = {recs[i].name: {"ambiguous_jumps_s": [rounded(float(recs[i].t[j] - recs[i].t[0]))
-                                                                for j in ambiguous[i]],
-                                          "controller_read": ["new value" if e else "old value"
-                                                              for e in replayer.jumps[i][1]]}
-                           for i in all_idx if ambiguous[i]}
+    diag.command_timing = _command_timing(recs, replayer, ambiguous, all_idx)
     _describe_common(diag, targets, nominal, source, mode, preds_all, all_idx)
     limitations = _limitations(infos, compared, targets)
     if not compared:
@@ -319,6 +315,8 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
             break
         best = accepted[0]
         alts = [c for c in accepted[1:] if c.gain >= (1.0 - EQUIVALENT_SHARE) * best.gain]
+        if n_amb:       # the command-timing nuisance, re-estimated with the model that explains more
+            replayer.resolve_jumps(best.fit.spec, dt)
         stage_preds = replayer.predict([best.fit.spec], compared, dt)[0]
         stage_all = evaluate(targets, stage_preds, compared)
         stage_structure = _structure_of(targets, stage_all, stage_preds, compared)
@@ -339,9 +337,17 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
         # and intervals reported); the test split still takes no part
         last = chosen[-1][0]
         ctx.progress = bar.phase("refitting the chosen model on fit + selection", 1, "fit")
+        both = sorted(fit_idx + sel_idx)
+        step_err = step_error(ctx, last.fit.spec, both, dt)
         try:
-            final_fit = fit(ctx, nominal, list(last.fit.hypotheses), [list(last.fit.values)],
-                            sorted(fit_idx + sel_idx), dt, max_nfev=10 if quick else 15)
+            final_fit = fit(ctx, nominal, list(last.fit.hypotheses), [list(last.fit.values)], both, dt,
+                            max_nfev=10 if quick else 15, model_form=step_err)
+            worst = max(step_err.values(), default=0.0)
+            if worst > MODEL_FORM_FLOOR:
+                final_fit.notes.append(
+                    f"the replay's own step error at the fitted values reaches {100 * worst:.2f} % of the signal "
+                    f"(measured: {1e6 * dt:g} us against {0.5e6 * dt:g} us), above the certified "
+                    f"{100 * MODEL_FORM_FLOOR:.1f} %: the intervals allow for it")
         except FloatingPointError:
             final_fit = None
         ctx.progress = None
@@ -356,6 +362,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
                 final_structure = _structure_of(targets, final_eval, final_preds, compared)
                 chosen[-1][1]["after_all"] = final_eval
     outcome.final, outcome.final_preds, outcome.final_eval = final, final_preds, final_eval
+    diag.command_timing = _command_timing(recs, replayer, ambiguous, all_idx)
     outcome.candidates = candidates
     diag.time_shift_s["final"] = rounded(final_eval.shift)
 
@@ -397,6 +404,13 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
     bar.close()
     return _finish(diag, clock, timing, replayer, quick, recs, infos, targets, nominal, compared, outcome,
                    splits=(fit_idx, sel_idx, test_idx))
+
+
+def _command_timing(recs, replayer, ambiguous, indices) -> dict:
+    """The command-timing nuisance as the final model read it (replay.RecordedCommand)."""
+    return {recs[i].name: {"ambiguous_jumps_s": [rounded(float(recs[i].t[j] - recs[i].t[0])) for j in ambiguous[i]],
+                           "controller_read": ["new value" if e else "old value" for e in replayer.jumps[i][1]]}
+            for i in indices if ambiguous[i]}
 
 
 def _limitations(infos, compared, targets) -> list[str]:
@@ -633,7 +647,7 @@ def _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, s
                       "selection_score": rounded(a.heldout_score),
                       "note": "all values refitted under this alternative: the chosen entry's values are "
                               "conditional on the chosen combination"} for a in info["alternatives"])
-        notes = tuple(n for n in reported.notes if any(k in n for k in params))
+        notes = tuple(n for n in reported.notes if any(k in n for k in params) or "step error" in n)
         if final_fit is not None:
             notes += ("values and intervals refitted on the fit and selection splits together",)
         evidence = _evidence(before_all, after_all, targets, info["before_features"])

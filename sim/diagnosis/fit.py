@@ -114,8 +114,12 @@ def _autocorr_time(r: np.ndarray, max_lag: int = 50) -> float:
     return tau
 
 
-def fit(ctx: Context, base, hyps, starts, indices, dt, max_nfev: int = 12) -> FitResult:
-    """Least-squares fit of the knobs of `hyps` (jointly) from each start; best kept."""
+def fit(ctx: Context, base, hyps, starts, indices, dt, max_nfev: int = 12, *,
+        model_form: dict | None = None) -> FitResult:
+    """Least-squares fit of the knobs of `hyps` (jointly) from each start; best kept.
+
+    `model_form` {(recording, signal): relative error} raises the model-form floor of
+    the intervals where the replay's own error is measured to be larger."""
     indices = list(indices)
     knobs = [h.knob for h in hyps]
     lo = np.array([k.z_bounds[0] for k in knobs])
@@ -170,6 +174,8 @@ def fit(ctx: Context, base, hyps, starts, indices, dt, max_nfev: int = 12) -> Fi
         sol = least_squares(fun, z0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
                             max_nfev=max_nfev, xtol=1e-5, ftol=1e-6, gtol=1e-8)
         total_nfev += sol.nfev
+        if len(knobs) == 1:
+            sol = _scalar_polish(evaluate_z, sol, knobs[0], lo[0], hi[0])
         ev = evaluate_z([sol.x])[0]
         if best is None or ev.score < best[1].score:
             best = (sol, ev, values_of(sol.x))
@@ -178,11 +184,44 @@ def fit(ctx: Context, base, hyps, starts, indices, dt, max_nfev: int = 12) -> Fi
     sol, ev, values = best
     result = FitResult(tuple(hyps), values, build_spec(base, hyps, values), ev, dt, nfev=total_nfev,
                        converged=bool(sol.status > 0), spec_base=base)
-    _intervals(ctx, result, sol, knobs, lo, hi, indices, dt, jac)
+    _intervals(ctx, result, sol, knobs, lo, hi, indices, dt, jac, model_form or {})
     return result
 
 
-def _intervals(ctx, result: FitResult, sol, knobs, lo, hi, indices, dt, jac) -> None:
+def _scalar_polish(evaluate_z, sol, knob, lo, hi):
+    """A one-knob fit checked on a bracket around the least-squares solution: the cost of
+    a rolled-out model is rough in its parameters (stick-slip, PWM edges), and a
+    trust-region step from a finite-difference slope can stop short on a flat, rough
+    valley. Six points at +-(0.07, 0.15, 0.3) in z (log knobs; linear knobs in units of
+    their finite-difference step) go in one batch, then the vertex of the parabola
+    through the best and its neighbours; the lowest score wins."""
+    from types import SimpleNamespace
+
+    z0 = float(sol.x[0])
+    unit = 1.0 if knob.log else 10.0 * knob.fd_step(z0)
+    zs = sorted({float(np.clip(z0 + s * unit, lo, hi)) for s in (-0.3, -0.15, -0.07, 0.07, 0.15, 0.3)} | {z0})
+    evs = evaluate_z([np.array([z]) for z in zs])
+    pts = [(z, ev.score) for z, ev in zip(zs, evs) if not ev.failed and math.isfinite(ev.score)]
+    if len(pts) < 3:
+        return sol
+    k = min(range(len(pts)), key=lambda j: pts[j][1])
+    best_z, best_s = pts[k]
+    if 0 < k < len(pts) - 1:
+        (a, fa), (b, fb), (c, fc) = pts[k - 1], pts[k], pts[k + 1]
+        den = (a - b) * (a - c) * (b - c)
+        A = (c * (fb - fa) + b * (fa - fc) + a * (fc - fb)) / den
+        B = (c * c * (fa - fb) + b * b * (fc - fa) + a * a * (fb - fc)) / den
+        if A > 0:
+            zv = float(np.clip(-B / (2 * A), a, c))
+            ev = evaluate_z([np.array([zv])])[0]
+            if not ev.failed and ev.score < best_s:
+                best_z, best_s = zv, ev.score
+    if best_z == z0:
+        return sol
+    return SimpleNamespace(x=np.array([best_z]), status=sol.status, nfev=sol.nfev)
+
+
+def _intervals(ctx, result: FitResult, sol, knobs, lo, hi, indices, dt, jac, model_form) -> None:
     z = sol.x
     J = jac(z)
     ev = result.evaluation
@@ -204,7 +243,7 @@ def _intervals(ctx, result: FitResult, sol, knobs, lo, hi, indices, dt, jac) -> 
     sens = np.sqrt(np.maximum(np.diag(JtJ), 0.0))
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     jitter, offset = _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, float(r @ r))
-    model_form = _model_form_halfwidth(ctx, ev, J)
+    model_form = _model_form_halfwidth(ctx, ev, J, model_form)
     if np.any(offset != 0):
         z_s = np.clip(z + offset, lo, hi)
         values = tuple(k.from_z(float(v)) for k, v in zip(knobs, z_s))
@@ -247,21 +286,45 @@ def _intervals(ctx, result: FitResult, sol, knobs, lo, hi, indices, dt, jac) -> 
     result.identifiable = tuple(ident)
 
 
-def _model_form_halfwidth(ctx, ev, J) -> np.ndarray:
+def _model_form_halfwidth(ctx, ev, J, measured: dict) -> np.ndarray:
     """Half-width in z within which a parameter's effect on the fitted recordings stays
-    below the simulator's certified accuracy (noise.MODEL_FORM_FLOOR of each signal):
-    sqrt(sum_b c_b) / ||J_j||, c_b = (floor^2 ms_signal) w_b^2 the cost a model-form
-    error of that size adds to block b. A value that cannot be told from its
-    neighbours through model-form error is not claimed more precisely than that."""
+    below the model's accuracy: sqrt(sum_b c_b) / ||J_j||, c_b = (e_b^2 ms_signal) w_b^2
+    the cost a model-form error of relative size e_b adds to block b, e_b the
+    simulator's certified accuracy (noise.MODEL_FORM_FLOOR) or, where it is larger,
+    the replay's own step error measured at the fitted values (`measured`). A value
+    that cannot be told from its neighbours through model-form error is not claimed
+    more precisely than that."""
     from .noise import MODEL_FORM_FLOOR
 
     allowance = 0.0
     for (i, sig), b in ev.blocks.items():
         w = ctx.targets[i].white[sig]
-        allowance += (MODEL_FORM_FLOOR**2) * w.signal_ms * b.weight**2
+        e = max(MODEL_FORM_FLOOR, measured.get((i, sig), 0.0))
+        allowance += (e**2) * w.signal_ms * b.weight**2
     norms = np.sqrt(np.sum(J**2, axis=0))
     with np.errstate(divide="ignore"):
         return np.where(norms > 0, math.sqrt(allowance) / norms, np.inf)
+
+
+def step_error(ctx: Context, spec, indices, dt) -> dict:
+    """The replay's own step error at `spec`: per block, 2 x RMS(y_dt - y_dt/2) / RMS(y)
+    (band-limited; the scheme is first order where it matters, so the error at dt is
+    about twice its change when the step is halved)."""
+    a = ctx.replayer.predict([spec], list(indices), dt)[0]
+    b = ctx.replayer.predict([spec], list(indices), 0.5 * dt)[0]
+    out = {}
+    for i, pa, pb in zip(indices, a, b):
+        if pa is None or pb is None:
+            continue
+        tg = ctx.targets[i]
+        for sig in tg.signals:
+            ya = np.interp(tg.t, pa.t, getattr(pa, sig))
+            yb = np.interp(tg.t, pb.t, getattr(pb, sig))
+            d = tg.band.apply(tg.to_grid(ya - yb))
+            ref = float(np.sqrt(np.mean(tg.band.apply(tg.to_grid(yb)) ** 2)))
+            if ref > 0:
+                out[i, sig] = 2.0 * float(np.sqrt(np.mean(d**2))) / ref
+    return out
 
 
 def _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, ssr0) -> tuple[np.ndarray, np.ndarray]:
