@@ -7,7 +7,8 @@ never from its file name or free-text description.
    REST_MIN_S. The motion is what lies between the first and the last rest
    (or the whole record).
 2. Jumps: changes within one sample, larger than ten times that tolerance,
-   1 % of the input's span and eight times its median sample-to-sample change.
+   1 % of the input's span and eight times the median sample-to-sample change
+   of the 11 samples around it.
 3. Kind, from the motion:
    - `step` / `staircase`: rests joined only by jumps (one / several);
    - `sine`: one line explains >= 98 % of the motion's variance (a dwell);
@@ -270,9 +271,10 @@ def describe(rec, full_stroke: float) -> RecordingInfo:
         first, last = 0, len(y) - 1
     motion = (float(t[first]), float(t[last]))
     dy = np.abs(np.diff(y))
-    moving = dy[first:last] if last > first else dy
-    jump_thr = max(10 * tol, 0.01 * span, 8.0 * float(np.median(moving)) if moving.size else 0.0)
-    jump_idx = np.nonzero(dy > jump_thr)[0]
+    from scipy.ndimage import median_filter
+
+    local = median_filter(dy, size=11, mode="nearest")       # the input's own change around each sample
+    jump_idx = np.nonzero((dy > max(10 * tol, 0.01 * span)) & (dy > 8.0 * local))[0]
     jumps = tuple(float(t[i + 1]) for i in jump_idx)
     ym, tm = y[first:last + 1], t[first:last + 1]
     mean_frac = float(np.mean(ym)) / full_stroke
@@ -305,6 +307,12 @@ def describe(rec, full_stroke: float) -> RecordingInfo:
             f = nice_frequency(f)
             return RecordingInfo(kind="sine", amplitude_frac=abs(c) / full_stroke, frequency_hz=f, lines_hz=(f,),
                                  band_hz=(f, f), **base)
+        if len(ym) > 8:
+            d2 = np.abs(np.diff(ym, 2))
+            corner = d2 > max(10 * tol, 1e-3 * float(np.max(np.abs(np.diff(ym)))))
+            if np.mean(corner) < 0.02:
+                return RecordingInfo(kind="ramp", amplitude_frac=0.5 * span / full_stroke, frequency_hz=None, lines_hz=(),
+                                     band_hz=_energy_band(t, y), **base)
         lines, r2 = _lines(tm, ym) if not chirp else ([], 0.0)
         if len(lines) >= 2 and r2 >= _FIT_MIN_R2:
             f_base = _base_frequency(lines, span_m)
@@ -327,12 +335,6 @@ def describe(rec, full_stroke: float) -> RecordingInfo:
     if chirp:
         return RecordingInfo(kind="chirp", amplitude_frac=0.5 * span / full_stroke, frequency_hz=None, lines_hz=(),
                              band_hz=band, **base)
-    if len(ym) > 8:
-        d2 = np.abs(np.diff(ym, 2))
-        corner = d2 > max(10 * tol, 1e-3 * float(np.max(np.abs(np.diff(ym)))))
-        if np.mean(corner) < 0.02:
-            return RecordingInfo(kind="ramp", amplitude_frac=0.5 * span / full_stroke, frequency_hz=None, lines_hz=(),
-                                 band_hz=_energy_band(t, y), **base)
     return RecordingInfo(kind="other", amplitude_frac=0.5 * span / full_stroke, frequency_hz=None, lines_hz=(),
                          band_hz=_energy_band(t, y), **base)
 
