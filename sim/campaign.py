@@ -45,6 +45,13 @@ from .parameters import PAPER, ValveParameters
 from .recording import write_recording
 from .simulate import Run, SimulationResult, simulate_batch
 
+__all__ = ["SINE_AMPLITUDES_FRAC", "SINE_FREQUENCIES_HZ", "DEFAULT_SAMPLE_RATE_HZ", "DEFAULT_NOISE_FRAC",
+           "DEMO_EFFECTS", "DEMO_SEED", "DEMO_NUISANCES", "DEMO_SAMPLE_RATE_HZ", "Multisine", "Staircase", "Ramp",
+           "Windowed", "RigNuisances", "PlannedRecording", "campaign_plan", "full_scale", "true_parameters",
+           "stable_timestep", "simulate_campaign", "resample", "set_nrmse", "difference_to_noise",
+           "campaign_signals", "concealment", "scale_to_concealment", "generate_campaign", "rig_signals",
+           "demo_campaign"]
+
 SINE_AMPLITUDES_FRAC = (0.10, 0.25, 0.50, 1.00)   # of full stroke N_0*dtheta
 SINE_FREQUENCIES_HZ = (20.0, 80.0, 200.0)
 # dwell length per frequency: the stepper settles in ~5 ms (390 Hz, xi_m = 0.35),
@@ -429,12 +436,12 @@ def _check_outside(out_dir: Path, truth_path: Path) -> None:
         raise Valve2dError(f"{truth_path}: the truth file must lie outside the recording set {out_dir}")
 
 
-def generate_campaign(out_dir, effects=(), recalibration: dict | None = None,
+def generate_campaign(out_dir, effects=(), recalibration: dict | None = None, *,
                       noise_frac: float = DEFAULT_NOISE_FRAC, seed: int = 0,
                       params: ValveParameters = PAPER,
                       sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
                       description: str = DEFAULT_DESCRIPTION,
-                      truth_path=None, extra_truth: dict | None = None, *,
+                      truth_path=None, extra_truth: dict | None = None,
                       nuisances: RigNuisances | None = None,
                       plan: list[PlannedRecording] | None = None,
                       truth_dt: float | None = None) -> list[Path]:
@@ -504,8 +511,8 @@ def generate_campaign(out_dir, effects=(), recalibration: dict | None = None,
                        "description": f"{description}: {rec.description}"}
             paths.append(write_recording(out_dir / f"{rec.name}.csv", noisy, sidecar))
     else:
-        results, signals = rig_signals(params, effects, recalibration, plan, sample_rate_hz, rng, nuisances,
-                                       truth_dt)
+        results, signals = rig_signals(params, effects, recalibration, plan, sample_rate_hz=sample_rate_hz, rng=rng,
+                                       nuisances=nuisances, truth_dt=truth_dt)
         sigma = {sig: nuisances.white_frac * scale[sig] for sig in SIGNALS}
         for rec, cols in zip(plan, signals):
             noisy = {"t": cols["t"]} if rec.experiment == "valve" else {"t": cols["t"], "u": cols["u"]}
@@ -522,8 +529,8 @@ def generate_campaign(out_dir, effects=(), recalibration: dict | None = None,
         if nuisances is None:
             nominal = campaign_signals(params, (), None, sample_rate_hz)
         else:
-            nominal = rig_signals(params, (), None, plan, sample_rate_hz, None, nuisances, truth_dt,
-                                  times=[c["t"] for c in signals])[1]
+            nominal = rig_signals(params, (), None, plan, sample_rate_hz=sample_rate_hz, rng=None,
+                                  nuisances=nuisances, truth_dt=truth_dt, times=[c["t"] for c in signals])[1]
         truth = {
             "recording_set": str(out_dir),
             "effects": [e.to_dict() for e in effects],
@@ -546,7 +553,7 @@ def generate_campaign(out_dir, effects=(), recalibration: dict | None = None,
     return paths
 
 
-def rig_signals(params: ValveParameters, effects, recalibration, plan, sample_rate_hz: float, rng,
+def rig_signals(params: ValveParameters, effects, recalibration, plan, *, sample_rate_hz: float, rng,
                 nuisances: RigNuisances, truth_dt: float | None = None, times=None):
     """(results, noise-free columns) of a rig-like campaign: every run starts at rest at
     its initial command, is integrated at `truth_dt` and read at each recording's own
@@ -571,18 +578,24 @@ def rig_signals(params: ValveParameters, effects, recalibration, plan, sample_ra
 
 # The README's demo: Coulomb friction on the spool rotation (docs/physics.md 6) of
 # 10 mN m, 5.6 % of the holding torque T_m. Noise-free it changes theta by 2.7 %
-# NRMSE over the set: 3.8 % at 10 % stroke and 20 Hz, 1.3 % at full stroke.
+# NRMSE over the set: 3.8 % at 10 % stroke and 20 Hz, 1.3 % at full stroke. The
+# recordings are drawn like a rig's (docs/recordings.md section 2): 10 kHz, offsets
+# of about 1 % of full scale, 50 Hz hum and its second harmonic, white plus
+# low-passed noise, a 12-bit converter over +-full scale.
 DEMO_EFFECTS = (Effect("rotary_friction", {"T_f": 0.010}),)
 DEMO_SEED = 2024
+DEMO_SAMPLE_RATE_HZ = 10000.0
+DEMO_NUISANCES = RigNuisances(offset_frac=0.01, hum_frac=(0.003, 0.001), mains_hz=50.0, white_frac=0.002,
+                              red_frac=0.002, red_corner_hz=100.0, quantization_frac=2.0 / 4096)
 
 
 def demo_campaign(out_dir, truth_path=None) -> list[Path]:
-    """The README demo: a campaign with one concealed effect (rotary friction).
+    """The README demo: a rig-like campaign with one concealed effect (rotary friction).
 
     The truth goes to `truth_path`, by default `<out_dir>_truth.json` beside the
     recording directory."""
     out_dir = Path(out_dir)
     if truth_path is None:
         truth_path = out_dir.resolve().parent / f"{out_dir.resolve().name}_truth.json"
-    return generate_campaign(out_dir, effects=DEMO_EFFECTS, seed=DEMO_SEED,
-                             truth_path=truth_path, extra_truth={"case": "demo"})
+    return generate_campaign(out_dir, effects=DEMO_EFFECTS, seed=DEMO_SEED, sample_rate_hz=DEMO_SAMPLE_RATE_HZ,
+                             nuisances=DEMO_NUISANCES, truth_path=truth_path, extra_truth={"case": "demo"})

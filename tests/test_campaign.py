@@ -76,14 +76,14 @@ def test_same_seed_same_files_other_seed_other_noise(tmp_path):
     assert all(a[n] == c[n] for n in a if n.endswith(".json"))
 
 
-def test_set_reads_back_at_20_khz_with_nominal_belief(demo):
+def test_demo_set_reads_back_rig_like_with_nominal_belief(demo):
     root, paths = demo
     recs = read_recording_set(root / "recordings")
     assert len(recs) == 14 == len(paths)
     for rec in recs:
         assert rec.experiment == "digital"
         assert rec.params == PAPER
-        np.testing.assert_allclose(np.diff(rec.t), 1.0 / FS, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.diff(rec.t), 1.0 / C.DEMO_SAMPLE_RATE_HZ, rtol=0, atol=1e-12)
         assert rec.t[0] == 0.0
         assert rec.path.read_text().splitlines()[0] == "t,u,theta,x"
         assert set(rec.sidecar) == {"experiment", "params", "description"}
@@ -146,7 +146,8 @@ def test_demo_effect_is_concealed_and_physically_telling(demo, nominal):
     truth = json.loads((root / "recordings_truth.json").read_text())
     measured = C.concealment(PAPER, C.DEMO_EFFECTS, nominal=nominal)
     assert 0.01 <= max(measured.values()) <= 0.05
-    assert truth["concealment_nrmse"] == pytest.approx(measured, rel=1e-9)
+    # the demo is read at 10 kHz, the concealment measured at 20 kHz: the same physics
+    assert truth["concealment_nrmse"] == pytest.approx(measured, rel=0.05)
     # Coulomb friction shows at small stroke and drowns at full stroke
     true = C.campaign_signals(PAPER, C.DEMO_EFFECTS)
     names = [p.name for p in C.campaign_plan()]
@@ -155,6 +156,35 @@ def test_demo_effect_is_concealed_and_physically_telling(demo, nominal):
     assert small["theta"] > 2 * full["theta"]
     # with 0.3 % noise, the per-sample difference is of the order of the noise
     assert 0.3 < truth["difference_to_noise"]["theta"] < 10
+
+
+def test_rig_like_campaign_adds_the_nuisances_it_says(tmp_path):
+    """Offsets, hum, coloured noise and quantization are drawn per recording, written to the
+    truth (never to the set), and are what the data carry."""
+    nz = C.RigNuisances(offset_frac=0.02, hum_frac=(0.004,), white_frac=0.001, red_frac=0.002,
+                        quantization_frac=2.0 / 4096)
+    plan = [C.PlannedRecording("a", Sine(0.25 * PAPER.full_stroke, 40.0), 0.2, "x", sample_rate_hz=7300.0)]
+    C.generate_campaign(tmp_path / "rig", seed=5, nuisances=nz, plan=plan, truth_path=tmp_path / "t.json")
+    truth = json.loads((tmp_path / "t.json").read_text())
+    drawn = truth["nuisances"]["drawn"]["a"]
+    rec = read_recording_set(tmp_path / "rig")[0]
+    np.testing.assert_allclose(np.diff(rec.t), 1.0 / 7300.0, rtol=1e-5)
+    clean = simulate(Run(plan[0].command, 0.2 + 1e-4))
+    for sig in ("theta", "x"):
+        resid = getattr(rec, sig) - np.interp(rec.t, clean.t, getattr(clean, sig))
+        assert np.mean(resid) == pytest.approx(drawn[sig]["offset"], abs=0.1 * abs(drawn[sig]["offset"]) + 1e-9)
+        q = drawn[sig]["quantization_step"]
+        steps = getattr(rec, sig) / q
+        assert np.allclose(steps, np.round(steps), atol=1e-3)
+        [hum] = drawn[sig]["hum"]
+        assert hum["frequency_hz"] == 50.0
+        w = 2 * np.pi * 50.0 * rec.t
+        X = np.column_stack([np.ones_like(w), np.sin(w), np.cos(w)])
+        coef = np.linalg.lstsq(X, resid, rcond=None)[0]
+        assert np.hypot(coef[1], coef[2]) == pytest.approx(hum["amplitude"], rel=0.3)
+    for p in (tmp_path / "rig").iterdir():
+        if p.suffix == ".json":
+            assert "nuisance" not in p.read_text() and "offset" not in p.read_text()
 
 
 def test_scaling_to_a_concealment_target(nominal):

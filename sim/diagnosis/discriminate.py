@@ -61,7 +61,7 @@ def _measured(res, spec, lead):
                "x": measure_signal(t, res.x_true[k0:], spec.sensor_of("x"))}
 
 
-def discriminate(spec_a, spec_b, noise_sigma: dict, sample_rate_hz: float, quick: bool = False,
+def discriminate(spec_a, spec_b, *, noise_sigma: dict, sample_rate_hz: float, quick: bool = False,
                  replayer=None) -> dict:
     """Predicted difference of two models over the candidate plan, best first."""
     params = spec_a.params

@@ -243,7 +243,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
     ev_nom = evaluate(targets, preds, compared)
     findings = mismatch_findings(ev_nom, targets)
     structure_nom = _structure_of(targets, ev_nom, preds, compared)
-    features = block_features(targets, ev_nom, preds, compared, params)
+    features = block_features(targets, ev_nom, preds, indices=compared, params=params)
     flagged = {f["signal"] for f in findings if not f.get("band")} | {s.signal for s in structure_nom}
     loc, overview = located([f for f in features if f.significant and f.signal in flagged]) if flagged else ([], {})
     if any(f.get("band") for f in findings):
@@ -282,8 +282,8 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
                              tuple(recs[i].name for i in test_idx), tuple(notes))
     limitations += notes
     dt = DEFAULT_TIMESTEP_S
-    nom_fit = evaluate_values(ctx, nominal, [], [[]], fit_idx, dt)[0]
-    nom_judge = evaluate_values(ctx, nominal, [], [[]], judge_idx, dt, shift=nom_fit.shift)[0]
+    nom_fit = evaluate_values(ctx, nominal, [], [[]], indices=fit_idx, dt=dt)[0]
+    nom_judge = evaluate_values(ctx, nominal, [], [[]], indices=judge_idx, dt=dt)[0]
     rng = np.random.default_rng(seed)
     base_fit, base_judge = nom_fit.score, nom_judge.score
     before_all, before_judge, before_features = ev_nom, nom_judge, features
@@ -329,7 +329,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
         prior = list(zip(best.fit.hypotheses, best.fit.values))
         base_fit, base_judge = best.fit.score, best.heldout_score
         before_all, before_judge = stage_all, best.heldout_eval
-        before_features = block_features(targets, stage_all, stage_preds, compared, params)
+        before_features = block_features(targets, stage_all, stage_preds, indices=compared, params=params)
     timing["stages_s"] = stage_log
     final_fit = None
     if chosen and sel_idx:
@@ -338,9 +338,9 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
         last = chosen[-1][0]
         ctx.progress = bar.phase("refitting the chosen model on fit + selection", 1, "fit")
         both = sorted(fit_idx + sel_idx)
-        step_err = step_error(ctx, last.fit.spec, both, dt)
+        step_err = step_error(ctx, last.fit.spec, indices=both, dt=dt)
         try:
-            final_fit = fit(ctx, nominal, list(last.fit.hypotheses), [list(last.fit.values)], both, dt,
+            final_fit = fit(ctx, nominal, list(last.fit.hypotheses), [list(last.fit.values)], indices=both, dt=dt,
                             max_nfev=10 if quick else 15, model_form=step_err)
             worst = max(step_err.values(), default=0.0)
             if worst > MODEL_FORM_FLOOR:
@@ -384,7 +384,8 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
         for alt in info["alternatives"][: (1 if quick else 2)]:
             replayer.progress = bar.phase(f"simulating experiments to tell {best.key} from {alt.key}",
                                           2 * len(candidate_plan(params, quick)))
-            d = discriminate(best.fit.spec, alt.fit.spec, sig_med, fs, quick, replayer)
+            d = discriminate(best.fit.spec, alt.fit.spec, noise_sigma=sig_med, sample_rate_hz=fs, quick=quick,
+                             replayer=replayer)
             disc.append({"between": [best.key, alt.key], **d})
     replayer.progress = None
     diag.discriminating_experiment = disc
@@ -393,7 +394,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
         mins = [inf.frequency_hz for inf in infos if inf.periodic]
         sug = {}
         for sig in SIGNALS:
-            s = signatures(targets, ev_nom, preds, compared, sig, min(mins) if mins else None)
+            s = signatures(targets, ev_nom, preds, indices=compared, sig=sig, min_frequency=min(mins) if mins else None)
             if s and s[0]["share"] >= SIGNATURE_MIN_SHARE:
                 sug[sig] = s[0]
         diag.suggestion = {

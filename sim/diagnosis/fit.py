@@ -46,6 +46,8 @@ from scipy.optimize import least_squares
 
 from .residuals import Evaluation, evaluate
 
+__all__ = ["Context", "FitResult", "build_spec", "evaluate_values", "fit", "step_error"]
+
 _BAD_RESIDUAL = 1e3
 _PROFILE_ROUNDS = 5
 
@@ -90,11 +92,9 @@ def build_spec(base, hyps, values):
     return spec
 
 
-def evaluate_values(ctx: Context, base, hyps, values_list, indices, dt, shift=None, *,
-                    full: bool = False) -> list[Evaluation]:
+def evaluate_values(ctx: Context, base, hyps, values_list, *, indices, dt, full: bool = False) -> list[Evaluation]:
     """Evaluations of several value sets of the same hypotheses (one batch); `full` also
     computes the physical residuals (residuals.evaluate)."""
-    del shift
     specs = [build_spec(base, hyps, vals) for vals in values_list]
     preds = ctx.replayer.predict(specs, indices, dt)
     return [evaluate(ctx.targets, p, indices, full=full) for p in preds]
@@ -114,7 +114,7 @@ def _autocorr_time(r: np.ndarray, max_lag: int = 50) -> float:
     return tau
 
 
-def fit(ctx: Context, base, hyps, starts, indices, dt, max_nfev: int = 12, *,
+def fit(ctx: Context, base, hyps, starts, *, indices, dt, max_nfev: int = 12,
         model_form: dict | None = None) -> FitResult:
     """Least-squares fit of the knobs of `hyps` (jointly) from each start; best kept.
 
@@ -137,7 +137,7 @@ def fit(ctx: Context, base, hyps, starts, indices, dt, max_nfev: int = 12, *,
         def evaluate_z(zs):
             todo = [tuple(z) for z in zs if tuple(z) not in memo]
             if todo:
-                evs = evaluate_values(ctx, base, hyps, [values_of(z) for z in todo], indices, dt)
+                evs = evaluate_values(ctx, base, hyps, [values_of(z) for z in todo], indices=indices, dt=dt)
                 for z, ev in zip(todo, evs):
                     memo[z] = ev
             return [memo[tuple(z)] for z in zs]
@@ -247,7 +247,8 @@ def _intervals(ctx, result: FitResult, sol, knobs, lo, hi, indices, dt, jac, mod
     if np.any(offset != 0):
         z_s = np.clip(z + offset, lo, hi)
         values = tuple(k.from_z(float(v)) for k, v in zip(knobs, z_s))
-        ev_s = evaluate_values(ctx, result.spec_base, list(result.hypotheses), [list(values)], indices, dt)[0]
+        ev_s = evaluate_values(ctx, result.spec_base, list(result.hypotheses), [list(values)], indices=indices,
+                               dt=dt)[0]
         if not ev_s.failed:
             result.values, result.evaluation = values, ev_s
             result.spec = build_spec(result.spec_base, result.hypotheses, values)
@@ -306,7 +307,7 @@ def _model_form_halfwidth(ctx, ev, J, measured: dict) -> np.ndarray:
         return np.where(norms > 0, math.sqrt(allowance) / norms, np.inf)
 
 
-def step_error(ctx: Context, spec, indices, dt) -> dict:
+def step_error(ctx: Context, spec, *, indices, dt) -> dict:
     """The replay's own step error at `spec`: per block, 2 x RMS(y_dt - y_dt/2) / RMS(y)
     (band-limited; the scheme is first order where it matters, so the error at dt is
     about twice its change when the step is halved)."""
@@ -357,7 +358,7 @@ def _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, ssr0) -> tup
                 v = list(result.values)
                 v[j] = k.from_z(z[j] + centre + kk * d)
                 values.append(v)
-            evs = evaluate_values(ctx, result.spec_base, hyps, values, indices, dt)
+            evs = evaluate_values(ctx, result.spec_base, hyps, values, indices=indices, dt=dt)
             xs = np.array([centre + kk * d for kk in ks])
             ys = np.array([float(np.sum(ev.vector(ctx.targets) ** 2)) if not ev.failed else np.nan for ev in evs])
             ok = np.isfinite(ys)

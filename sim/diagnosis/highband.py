@@ -106,7 +106,7 @@ class HFBlock:
         return math.sqrt(self.extra_power / self.reference_ms) if self.reference_ms > 0 else 0.0
 
 
-def hf_block(index, sig, p_rec, dof, p_pred, p_noise, p_ripple_nominal, rms) -> HFBlock:
+def hf_block(index, sig, *, p_rec, dof, p_pred, p_noise, p_ripple_nominal, rms) -> HFBlock:
     d = np.sqrt(p_rec) - np.sqrt(p_pred + p_noise)
     weight = 1.0 / math.sqrt(float(np.sum(p_ripple_nominal)) + (MODEL_FORM_FLOOR * rms) ** 2
                              + float(np.sum(p_noise)) + 1e-300)

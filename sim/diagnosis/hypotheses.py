@@ -27,9 +27,9 @@ jointly with it once it is refined (not screened alone). Forward selection
 | laminar_transition | Re_c | 0.1..1e4 (log) | 1 (dimensionless; the documented range) |
 | clearance_geometry | l_land | 0.01..10 (log) | R, the land radius |
 | voltage_drive | K_b (+ L_ph) | 1e-3..20 (log) | K_ref = sqrt(B_r R_ph): the EMF damping equal to B_r at R_ph = 1 ohm, K_e = 0; L_ph from tau_e = T/20 |
-| breakaway_friction | T_s | 1e-4..2 (log), T_f = T_s/2 | T_m |
+| breakaway_friction | T_s (T_f = T_s/2, w_s at its default) | 1e-4..2 (log) | T_m |
 | coupling_backlash | b_l | 1e-3..2 (log) | dtheta, the step |
-| cavitation | p_v | -0.05..0.45 (linear) | p_s |
+| cavitation | p_v | -0.045..0.45 (linear; the effect's range and p_v < p_s/2) | p_s |
 | sensor_delay (theta or x) | tau | 0..40 (linear) | T |
 | sensor_gain (theta or x) | k | 0.5..2 (log) | 1 |
 | sensor_lowpass (theta or x) | f | 0.01..100 (log) | 1/T, the PWM frequency |
@@ -99,6 +99,7 @@ class Hypothesis:
     physics: str
     rugged: bool = False    # resonances, dead bands: the cost has several valleys, start twice
     fixed: tuple = ()       # ((param, value), ...) of the effect set with the knob
+    derived: object = None  # value -> {param: value}: parameters that follow the knob
     companions: tuple = ()  # Hypotheses fitted jointly with this one once it is refined
     excludes: tuple = ()    # effects it cannot be combined with
 
@@ -114,6 +115,8 @@ class Hypothesis:
             if e.name == self.name:
                 current = dict(e.params)
         params = {**dict(self.fixed), **current, self.knob.name: value}
+        if self.derived is not None:
+            params.update(self.derived(value))
         return spec.with_effect(Effect(self.name, params))
 
     @property
@@ -150,6 +153,7 @@ class Entry:
     nominal: bool = False                        # the reference is the knob's nominal value
     rugged: bool = False
     fixed: Callable[[ValveParameters], dict] | None = None
+    derived: Callable[[float], dict] | None = None   # parameters that follow the knob's value
     companions: tuple = ()                       # further Entries of the same effect
     excludes: tuple = ()
     physics: str = ""
@@ -170,7 +174,7 @@ class Entry:
                     nominal=ref if self.nominal else None)
         fixed = tuple(sorted((self.fixed(p) if self.fixed else {}).items()))
         comps = tuple(c.hypothesis(p, n) for c in self.companions if _known(c))
-        return Hypothesis(self.key, self.kind, self.name, knob, self.physics, self.rugged, fixed, comps,
+        return Hypothesis(self.key, self.kind, self.name, knob, self.physics, self.rugged, fixed, self.derived, comps,
                           self.excludes)
 
 
@@ -224,10 +228,10 @@ TABLE: tuple[Entry, ...] = (
                             (1e-4, 20), (0.01, 1)),),
           physics="the stepper's voltage balance: phase lag and back-EMF damping"),
     Entry("breakaway_friction", "breakaway_friction", "T_s", "N m", lambda p: p.T_m, (1e-4, 2), (3e-3, 0.3),
-          fixed=lambda p: {"T_f": 0.0}, physics="static friction above Coulomb on the spool rotation (Stribeck)"),
+          derived=lambda v: {"T_f": 0.5 * v}, physics="static friction above Coulomb on the spool rotation (Stribeck)"),
     Entry("coupling_backlash", "coupling_backlash", "b_l", "rad", lambda p: p.dtheta, (1e-3, 2), (0.01, 0.5),
           rugged=True, physics="a dead band in the rotor-spool coupling"),
-    Entry("cavitation", "cavitation", "p_v", "Pa", lambda p: p.p_s, (-0.05, 0.45), (0.0, 0.4), log=False,
+    Entry("cavitation", "cavitation", "p_v", "Pa", lambda p: p.p_s, (-0.045, 0.45), (0.0, 0.4), log=False,
           physics="the chamber pressure cannot fall below the vapour pressure"),
 )
 

@@ -37,6 +37,8 @@ from .residuals import predicted_on_grid
 from .noise import Z_SIGNIFICANT
 from .spectral import harmonics
 
+__all__ = ["BlockFeatures", "block_features", "located", "high_band_located"]
+
 _REGION_HALF_WIDTH_DEG = 30.0
 _STEP_TRANSIENT_S = 0.015
 _CONCENTRATED = 1.3          # share / time share above this: the residual concentrates there
@@ -110,7 +112,7 @@ def _periodicity(theta, r, pitch):
     return main, control
 
 
-def block_features(targets, ev, preds, indices, params) -> list[BlockFeatures]:
+def block_features(targets, ev, preds, *, indices, params) -> list[BlockFeatures]:
     """Features of every block of `ev` (preds aligned with `indices`)."""
     pred_of = dict(zip(indices, preds))
     pitches = {"step dtheta": params.dtheta, "detent pitch 2pi/(4Z)": 2 * np.pi / (4 * params.Z),

@@ -261,7 +261,7 @@ def _periodogram(y: np.ndarray, sample_rate_hz: float, window: str) -> tuple[np.
     return np.fft.rfftfreq(n, 1.0 / sample_rate_hz), 2.0 * spec / (sample_rate_hz * np.sum(w**2))
 
 
-def spectrum_from_segments(segments: list, sample_rate_hz: float, source: str,
+def spectrum_from_segments(segments: list, sample_rate_hz: float, source: str, *,
                            floor: float = 0.0, cutoff_hz: float | None = None) -> NoiseSpectrum | None:
     """Noise PSD from noise-only segments, each `array` (a rest stretch: Hann
     periodogram) or `(array, P)` (a periodic record's P whole periods minus their

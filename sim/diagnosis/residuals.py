@@ -306,7 +306,8 @@ def _hf_blocks(targets, preds, indices) -> dict:
         for sig in tg.signals:
             p_rec, dof = tg.rec_hf[sig]
             p_pred, _ = band_powers(tg.hb, np.interp(tg.t, pred.t, getattr(pred, sig)))
-            out[i, sig] = hf_block(i, sig, p_rec, dof, p_pred, tg.noise_hf[sig], tg.ripple_hf[sig], tg.rms[sig])
+            out[i, sig] = hf_block(i, sig, p_rec=p_rec, dof=dof, p_pred=p_pred, p_noise=tg.noise_hf[sig],
+                                   p_ripple_nominal=tg.ripple_hf[sig], rms=tg.rms[sig])
     return out
 
 
@@ -413,8 +414,8 @@ def estimate_noise(targets: list[Target], preds: list, indices: list[int], contr
         if rests:
             segments += rests
             source = "period average and rest stretches" if source else "rest stretches"
-        spec = spectrum_from_segments(segments, tg.info.sample_rate_hz, source, floor,
-                                      tg.band.cutoff_hz) if segments else None
+        spec = spectrum_from_segments(segments, tg.info.sample_rate_hz, source, floor=floor,
+                                      cutoff_hz=tg.band.cutoff_hz) if segments else None
         if spec is not None:
             own[i, sig] = spec
             tg.noise[sig] = spec

@@ -215,7 +215,7 @@ def screen(ctx, base, prior, hyps, fit_idx) -> tuple[list[Screened], float]:
     (which catches a small recalibration that falls between grid points)."""
     prior_h = [c for c, _ in prior]
     prior_v = [v for _, v in prior]
-    base_ev = evaluate_values(ctx, base, prior_h, [prior_v], fit_idx, SCREEN_TIMESTEP_S)[0]
+    base_ev = evaluate_values(ctx, base, prior_h, [prior_v], indices=fit_idx, dt=SCREEN_TIMESTEP_S)[0]
     baseline = base_ev.score
     r0 = base_ev.vector(ctx.targets)
     pts_of, gn = {}, {}
@@ -225,7 +225,8 @@ def screen(ctx, base, prior, hyps, fit_idx) -> tuple[list[Screened], float]:
             # relevance: the grid's farthest point first; an effect that changes the fit split's
             # score by less than RELEVANCE even there cannot be worth its parameter
             far = _farthest(h)
-            ev_far = evaluate_values(ctx, base, prior_h + [h], [prior_v + [far]], fit_idx, SCREEN_TIMESTEP_S)[0]
+            ev_far = evaluate_values(ctx, base, prior_h + [h], [prior_v + [far]], indices=fit_idx,
+                                     dt=SCREEN_TIMESTEP_S)[0]
             if not ev_far.failed and abs(ev_far.score - baseline) < RELEVANCE:
                 pts_of[h.key] = [(far, ev_far.score)]
                 if ctx.progress is not None:
@@ -237,7 +238,8 @@ def screen(ctx, base, prior, hyps, fit_idx) -> tuple[list[Screened], float]:
             pts_of[h.key] = []
         probe = _probe(h)
         vals = grid + ([probe] if probe is not None and probe not in grid else [])
-        evs = evaluate_values(ctx, base, prior_h + [h], [prior_v + [g] for g in vals], fit_idx, SCREEN_TIMESTEP_S)
+        evs = evaluate_values(ctx, base, prior_h + [h], [prior_v + [g] for g in vals], indices=fit_idx,
+                              dt=SCREEN_TIMESTEP_S)
         pts_of[h.key] += [(g, ev.score) for g, ev in zip(vals, evs)]
         if ctx.progress is not None:
             ctx.progress.update(1)
@@ -332,9 +334,8 @@ def run_stage(ctx, base, *, prior, hyps, fit_idx, judge_idx, quick, stage, base_
         starts = [v + extra for v in _starts(s, prior_v, rng)]
         if earlier and s.hypothesis.key in earlier:      # its own fit of an earlier stage
             starts.append(prior_v + [earlier[s.hypothesis.key]] + extra)
-        res = fit(ctx, base, hyps_joint, starts, fit_idx, dt, max_nfev=nfev)
-        judge_ev = evaluate_values(ctx, base, hyps_joint, [list(res.values)], judge_idx, dt,
-                                   shift=res.evaluation.shift)[0]
+        res = fit(ctx, base, hyps_joint, starts, indices=fit_idx, dt=dt, max_nfev=nfev)
+        judge_ev = evaluate_values(ctx, base, hyps_joint, [list(res.values)], indices=judge_idx, dt=dt)[0]
         judged.append(Candidate(res, judge_ev.score, base_judge_score, base_fit_score, screened=s,
                                 heldout_eval=judge_ev))
         if ctx.progress is not None:

@@ -48,7 +48,7 @@ def _lstsq_share(r_list, X_list) -> tuple[float, np.ndarray]:
     return (1.0 - float(np.sum((r - X @ coef) ** 2)) / sst if sst > 0 else 0.0), coef
 
 
-def signatures(targets, ev, preds, indices, sig: str, min_frequency: float | None) -> list[dict]:
+def signatures(targets, ev, preds, *, indices, sig: str, min_frequency: float | None) -> list[dict]:
     """Signatures of signal `sig` over the blocks of `ev`, best first."""
     pred_of = dict(zip(indices, preds))
     items = []

@@ -48,7 +48,8 @@ def write_set(path, recordings_plan=STANDARD, effects=(), nuisances=RIG, seed=0,
     """Write a recording set; returns its directory (the truth, with the nuisances drawn, beside it)."""
     path = Path(path)
     rng = np.random.default_rng(seed)
-    _, signals = C.rig_signals(params, effects, None, recordings_plan, 10000.0, rng, nuisances, truth_dt)
+    _, signals = C.rig_signals(params, effects, None, recordings_plan, sample_rate_hz=10000.0, rng=rng,
+                               nuisances=nuisances, truth_dt=truth_dt)
     drawn = {}
     scale = C.full_scale(params)
     for rec, cols in zip(recordings_plan, signals):
