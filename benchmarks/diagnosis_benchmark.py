@@ -100,23 +100,28 @@ def main(argv=None) -> int:
             for k in range(args.repeat):
                 row = run_case(name, Path(tmp), args.quick, 100 + k)
                 rows.append(row)
-                print(f"{row['case']:13s} seed {row['seed']}: {row['verdict']:12s} {','.join(row['claims']) or '-':20s} "
+                claims = ",".join(row["claims"]) or "-"
+                print(f"{row['case']:13s} seed {row['seed']}: {row['verdict']:12s} {claims:20s} "
                       f"wall {row['wall_s']:6.1f} s  cpu {row['cpu_s']:6.1f} s  stepping {row['stepping_s']:6.1f} s  "
-                      f"outside {100 * row['outside_share']:4.0f} %  rollouts {row['rollouts']:5d}  steps {row['steps']:,}",
+                      f"outside {100 * row['outside_share']:4.0f} %  rollouts {row['rollouts']:5d}  "
+                      f"steps {row['steps']:,}",
                       flush=True)
     n = len(rows)
     mean = lambda k: sum(r[k] for r in rows) / n  # noqa: E731
     lines = ["# Diagnosis cost (benchmarks/diagnosis_benchmark.py)", "",
              f"{n} campaign(s) of 14 recordings, {'quick' if args.quick else 'full'} diagnosis, "
              f"{os.cpu_count()} cores; wall time on a shared machine is an upper bound.", "",
-             "| case | seed | verdict | claims | wall [s] | CPU [s] | MuJoCo stepping [s] | outside stepping | rollouts | steps |",
+             "| case | seed | verdict | claims | wall [s] | CPU [s] | MuJoCo stepping [s] | outside stepping "
+             "| rollouts | steps |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['case']} | {r['seed']} | {r['verdict']} | {', '.join(r['claims']) or '-'} | "
-                     f"{r['wall_s']:.1f} | {r['cpu_s']:.1f} | {r['stepping_s']:.1f} | {100 * r['outside_share']:.0f} % | "
+                     f"{r['wall_s']:.1f} | {r['cpu_s']:.1f} | {r['stepping_s']:.1f} | "
+                     f"{100 * r['outside_share']:.0f} % | "
                      f"{r['rollouts']} | {r['steps']:,} |")
+    outside = 1 - sum(r["stepping_s"] for r in rows) / sum(r["wall_s"] for r in rows)
     lines += ["", f"Mean wall {mean('wall_s'):.1f} s, CPU {mean('cpu_s'):.1f} s, outside stepping "
-                  f"{100 * (1 - sum(r['stepping_s'] for r in rows) / sum(r['wall_s'] for r in rows)):.0f} % of wall time, "
+                  f"{100 * outside:.0f} % of wall time, "
                   f"{mean('rollouts'):.0f} rollouts and {mean('steps') / 1e6:.2f} M steps per campaign.", ""]
     args.results.parent.mkdir(parents=True, exist_ok=True)
     args.results.write_text("\n".join(lines))

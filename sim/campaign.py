@@ -567,7 +567,7 @@ def rig_signals(params: ValveParameters, effects, recalibration, plan, *, sample
                                  experiment=rec.experiment, dt=dt, label=rec.name)) for rec in plan]
     results = simulate_batch([run for run, _ in prepared])
     signals = []
-    for k, (rec, (run, lead), res) in enumerate(zip(plan, prepared, results)):
+    for k, (rec, (_run, lead), res) in enumerate(zip(plan, prepared, results)):
         fs = rec.sample_rate_hz or sample_rate_hz
         t = times[k] if times is not None else nuisances.sample_times(rec.duration, fs, rng)
         tt = res.t - lead

@@ -23,8 +23,8 @@ import shutil
 
 import numpy as np
 import pytest
-
 from diagnosis import campaigns as K
+
 from valve2d import PAPER, Effect, Sine
 from valve2d.sim import campaign as C
 from valve2d.sim.cli import main as cli_main
@@ -202,8 +202,8 @@ def test_cli_json_and_report_contract(sets, tmp_path, capsys):
     assert {"effect", "params", "interval95", "evidence", "discovered", "fit"} <= set(e)
     assert {"nrmse_before", "nrmse_after", "heldout_nrmse_before", "heldout_nrmse_after", "test_nrmse_before",
             "test_nrmse_after"} <= set(e["fit"])
-    for name, by in res["nuisances"].items():
-        for sig, nz in by.items():
+    for _name, by in res["nuisances"].items():
+        for _sig, nz in by.items():
             assert {"offset", "noise"} <= set(nz) and "sigma_per_sample" in nz["noise"]
     text = out_md.read_text()
     for png in ("traces", "residual_map", "bode", "hypotheses"):

@@ -12,7 +12,6 @@ from pathlib import Path
 
 from ..errors import Valve2dError
 
-
 __all__ = ["configure_parser", "run"]
 
 

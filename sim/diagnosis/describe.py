@@ -171,7 +171,7 @@ def _lines(t, y) -> tuple[list[float], float]:
                 c0, c = line_fit(t, yc, others)
                 part = yc - c0 - np.real(np.exp(2j * np.pi * np.outer(t, others)) @ c)
                 f0 = freqs[j]
-                best = minimize_scalar(lambda f: sine_fit_sse(t, part, f)[2],
+                best = minimize_scalar(lambda f, part=part: sine_fit_sse(t, part, f)[2],
                                        bounds=(f0 - 0.5 / span, f0 + 0.5 / span), method="bounded",
                                        options={"xatol": 1e-7 * f0})
                 freqs[j] = float(best.x)
@@ -311,8 +311,8 @@ def describe(rec, full_stroke: float) -> RecordingInfo:
             d2 = np.abs(np.diff(ym, 2))
             corner = d2 > max(10 * tol, 1e-3 * float(np.max(np.abs(np.diff(ym)))))
             if np.mean(corner) < 0.02:
-                return RecordingInfo(kind="ramp", amplitude_frac=0.5 * span / full_stroke, frequency_hz=None, lines_hz=(),
-                                     band_hz=_energy_band(t, y), **base)
+                return RecordingInfo(kind="ramp", amplitude_frac=0.5 * span / full_stroke, frequency_hz=None,
+                                     lines_hz=(), band_hz=_energy_band(t, y), **base)
         lines, r2 = _lines(tm, ym) if not chirp else ([], 0.0)
         if len(lines) >= 2 and r2 >= _FIT_MIN_R2:
             f_base = _base_frequency(lines, span_m)

@@ -584,7 +584,7 @@ def _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, s
             rejected.append(Rejected(h.key, h.kind, h.name, why + on_top, stage + 1))
     diag.rejected = rejected
     table = []
-    for stage, screened, judged in candidates:
+    for stage, _screened, judged in candidates:
         for c in judged:
             table.append({"stage": stage + 1, "hypothesis": c.key,
                           "params": {h.knob.name: rounded(v) for h, v in zip(c.fit.hypotheses, c.fit.values)},

@@ -134,7 +134,7 @@ def fit(ctx: Context, base, hyps, starts, *, indices, dt, max_nfev: int = 12,
         def values_of(z):
             return tuple(k.from_z(float(zi)) for k, zi in zip(knobs, z))
 
-        def evaluate_z(zs):
+        def evaluate_z(zs, memo=memo):
             todo = [tuple(z) for z in zs if tuple(z) not in memo]
             if todo:
                 evs = evaluate_values(ctx, base, hyps, [values_of(z) for z in todo], indices=indices, dt=dt)
@@ -337,7 +337,8 @@ def _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, ssr0) -> tup
     is sampled at z + k d, k = -3..3, d = max(sd, 1 % of the value), and a
     parabola a (z - z_0)^2 + c fitted. If it is not convex the span is tripled;
     if its vertex lies at the edge of the span the samples move there and the
-    span doubles (a line search; at most _PROFILE_ROUNDS rounds). The fit then moves to the vertex z_0, and the half-width
+    span doubles (a line search; at most _PROFILE_ROUNDS rounds). The fit then moves to the
+    vertex z_0, and the half-width
     sqrt(2 sigma_J / a) within which the scatter about the parabola (RMS
     sigma_J) can move an optimum is added in quadrature to the statistical
     95 % half-width."""

@@ -11,7 +11,8 @@ summed over bands of HF_BAND_HZ from f_c to fs/2,
 
     d_j = sqrt(P_rec,j) - sqrt(P_pred,j + P_noise,j),
 
-with P_noise,j the noise spectrum (noise.py) integrated over band j. A block's cost is sum_j d_j^2 over (the nominal model's own high-band
+with P_noise,j the noise spectrum (noise.py) integrated over band j. A block's
+cost is sum_j d_j^2 over (the nominal model's own high-band
 power, i.e. its PWM ripple, + (floor * RMS)^2 + noise power): ripple
 differences between implementations stay near 1, an oscillation the model
 lacks does not.
@@ -29,6 +30,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from .noise import MODEL_FORM_FLOOR
 
 __all__ = ["HF_BAND_HZ", "HighBand", "HFBlock", "high_band", "band_powers", "noise_powers", "hf_block",

@@ -21,12 +21,12 @@ jointly with it once it is refined (not screened alone). Forward selection
 | coupling_compliance | k_t | 1e-5..1 (log) | the nominal k_t: softer only (docs/physics.md 6) |
 | clearance_leakage | G_l | 1e-4..10 (log) | G_ref = K_q h0 / (p_s/2): the leak that moves the null by h0 |
 | supply_pressure | p_s | 0.1..10 (log) | the nominal p_s |
-| oil_compressibility | bulk_modulus | 1e-4..1/3 (log) | the nominal bulk modulus: softer (air); above a third of 1.4 GPa the oil column rings near 7 kHz, beyond the band and near Nyquist of 20 kHz |
+| oil_compressibility | bulk_modulus | 1e-4..1/3 (log) | the nominal bulk modulus: softer (air) (1) |
 | spool_friction | F_c | 1e-5..0.9 (log) | F_ref = A_L p_s / 2, the hydraulic end force |
 | flow_force | k_f | 0.01..10 (log) | 1, the sharp-edge jet of docs/physics.md 6.2 |
 | laminar_transition | Re_c | 0.1..1e4 (log) | 1 (dimensionless; the documented range) |
 | clearance_geometry | l_land | 0.01..10 (log) | R, the land radius |
-| voltage_drive | K_b (+ L_ph) | 1e-3..20 (log) | K_ref = sqrt(B_r R_ph): the EMF damping equal to B_r at R_ph = 1 ohm, K_e = 0; L_ph from tau_e = T/20 |
+| voltage_drive | K_b (+ L_ph) | 1e-3..20 (log) | K_ref = sqrt(B_r R_ph) (2) |
 | breakaway_friction | T_s (T_f = T_s/2, w_s at its default) | 1e-4..2 (log) | T_m |
 | coupling_backlash | b_l | 1e-3..2 (log) | dtheta, the step |
 | cavitation | p_v | -0.045..0.45 (linear; the effect's range and p_v < p_s/2) | p_s |
@@ -35,13 +35,16 @@ jointly with it once it is refined (not screened alone). Forward selection
 | sensor_lowpass (theta or x) | f | 0.01..100 (log) | 1/T, the PWM frequency |
 | recalibration J_g, T_m, B_r, h0, C_d | the parameter | 0.2..5 (log) | its nominal value |
 
-C_d stands for C_d/sqrt(rho): the orifice law only sees that ratio.
+C_d stands for C_d/sqrt(rho): the orifice law only sees that ratio. (1) Above a
+third of the nominal 1.4 GPa the oil column rings near 7 kHz, beyond the band and
+near the Nyquist limit of 20 kHz. (2) The EMF damping K_b^2/R_ph equals B_r at
+R_ph = 1 ohm, K_e = 0; L_ph starts from tau_e = T/20 and is fitted with K_b.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

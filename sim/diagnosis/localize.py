@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .describe import steady_window
-from .residuals import predicted_on_grid
 from .noise import Z_SIGNIFICANT
+from .residuals import predicted_on_grid
 from .spectral import harmonics
 
 __all__ = ["BlockFeatures", "block_features", "located", "high_band_located"]
@@ -294,7 +294,7 @@ def located(features: list[BlockFeatures]) -> tuple[list[dict], dict]:
                 groups.setdefault(("sine", lv), []).append(b)
             else:
                 groups.setdefault((b.kind, b.label), []).append(b)
-        for (kind, key), members in groups.items():
+        for (kind, _key), members in groups.items():
             energy = sum(b.energy for b in members)
             share = energy / total
             if share < _LOCATED_MIN_SHARE:

@@ -167,7 +167,7 @@ class NoiseSpectrum:
     band_dof: tuple = ()        # degrees of freedom of the density at each of `freqs`
     replay: tuple = (0.0, 0.0)  # (power, time constant): the replay's own uncertainty, a Lorentzian
 
-    def with_replay(self, power: float, tau: float) -> "NoiseSpectrum":
+    def with_replay(self, power: float, tau: float) -> NoiseSpectrum:
         """The same noise plus the replay's own uncertainty: `power` [unit^2] spread like the
         response of a first-order lag of time constant `tau` (a one-sided Lorentzian)."""
         return NoiseSpectrum(self.freqs, self.density, self.sample_rate_hz,

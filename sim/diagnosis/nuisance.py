@@ -33,7 +33,6 @@ nothing is fitted to it.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np

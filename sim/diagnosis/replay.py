@@ -60,7 +60,7 @@ class Spec:
         eff = tuple(sorted((e.name, tuple(sorted(e.params.items()))) for e in self.effects))
         return (self.params, eff, self.mode)
 
-    def with_effect(self, effect: Effect) -> "Spec":
+    def with_effect(self, effect: Effect) -> Spec:
         """This spec with `effect` switched on (replacing the same effect if present)."""
         if effect.name in SENSOR_EFFECTS:
             kept = tuple(e for e in self.sensor if e.name != effect.name)
@@ -68,7 +68,7 @@ class Spec:
         kept = tuple(e for e in self.effects if e.name != effect.name)
         return replace(self, effects=kept + (effect,))
 
-    def with_params(self, **changes) -> "Spec":
+    def with_params(self, **changes) -> Spec:
         return replace(self, params=self.params.replace(**changes))
 
     def sensor_params(self, name: str) -> dict:
@@ -365,7 +365,8 @@ class Replayer:
                     c = 0.0
                     for sig in ("theta", "x"):
                         y = getattr(rec, sig)
-                        c += float(np.sum((y[m] - np.interp(t[m], p.t, getattr(p, sig))) ** 2) / (np.mean(y**2) + 1e-300))
+                        d = y[m] - np.interp(t[m], p.t, getattr(p, sig))
+                        c += float(np.sum(d**2) / (np.mean(y**2) + 1e-300))
                     costs.append(c)
                 choice.append(bool(costs[1] < costs[0]))
             self.jumps[i] = (amb, tuple(choice))

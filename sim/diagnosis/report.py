@@ -108,7 +108,7 @@ def _plt():
 # ------------------------------------------------------------------ figures
 def _worst(outcome, n=3):
     per = {}
-    for (i, sig), b in outcome.nominal_eval.blocks.items():
+    for (i, _sig), b in outcome.nominal_eval.blocks.items():
         per[i] = max(per.get(i, 0.0), b.excess.excess_nrmse)
     return [i for i, _ in sorted(per.items(), key=lambda kv: -kv[1])[:n]]
 
@@ -221,7 +221,7 @@ def bode_points(outcome):
         if abs(c_in) == 0:
             continue
         for sig in tg.signals:
-            def first(pred, shift):
+            def first(pred, shift, tg=tg, sig=sig, tw=tw, m=m, f=f, c_in=c_in):
                 return harmonics(tw, tg.band.apply(predicted_on_grid(tg, pred, sig, shift))[m], f, 1)[1] / c_in
             rec = harmonics(tw, tg.band.apply(tg.to_grid(tg.recorded[sig]))[m], f, 1)[1] / c_in
             nom = first(_pred_of(outcome, outcome.nominal_preds, i), outcome.nominal_eval.shift)
@@ -248,7 +248,7 @@ def plot_bode(outcome, stage: _Staging, path: Path) -> bool:
                 continue
             f = [p[0] for p in pts]
             rec, nom, fit = (np.array([p[k] for p in pts]) / norm for k in (4, 5, 6))
-            lab = (lambda what: f"{100 * a:.0f} % {what}") if c == 0 else (lambda what: None)
+            lab = (lambda what, a=a: f"{100 * a:.0f} % {what}") if c == 0 else (lambda what: None)
             axes[0, c].semilogx(f, 20 * np.log10(np.abs(rec)), "o", color=col, label=lab("recorded"))
             axes[0, c].semilogx(f, 20 * np.log10(np.abs(nom)), "--", color=col, label=lab("nominal"))
             axes[1, c].semilogx(f, np.degrees(np.angle(rec)), "o", color=col)
@@ -345,7 +345,7 @@ def _render(outcome, path, directory, stage):
     L += _mismatch_lines(outcome, res)
     if res["verdict"] not in ("no_mismatch", "not_testable"):
         L.append("## 2. Where the residual lives\n")
-        for sig, text in res["mismatch"].get("overview", {}).items():
+        for _sig, text in res["mismatch"].get("overview", {}).items():
             L.append(f"- {text}")
         L.append("")
         for e in res["mismatch"]["located"]:
@@ -417,7 +417,8 @@ def _nuisance_lines(res):
     for name, ct in res.get("command_timing", {}).items():
         L.append(f"- {name}: the input jumps at {', '.join(f'{1e3 * t:g} ms' for t in ct['ambiguous_jumps_s'])} within "
                  f"a sample interval that holds a controller instant; replayed as the controller reading the "
-                 f"{', '.join(ct['controller_read'])} (chosen on the nominal model; a nuisance of one controller period).")
+                 f"{', '.join(ct['controller_read'])} (estimated with the model; a nuisance of one controller "
+                 f"period).")
     L.append("")
     return L
 
@@ -540,7 +541,8 @@ def _hypothesis_lines(res):
                      f"{b['difference_over_resolution']:.1f} x what noise and the model-form floor hide "
                      f"({d['candidates']} candidate experiments simulated).\n")
         else:
-            L.append(f"**{d['between'][0]} vs {d['between'][1]}**: no candidate experiment ({d['candidates']} simulated) "
+            L.append(f"**{d['between'][0]} vs {d['between'][1]}**: no candidate experiment "
+                     f"({d['candidates']} simulated) "
                      f"separates them beyond noise and model-form floor (best: {b['experiment']}, "
                      f"{b['difference_over_resolution']:.2f} x); a direct measurement of the parameter is needed.\n")
     if res["verdict"] == "unexplained":
@@ -566,7 +568,8 @@ def _cost_lines(res):
     t = res["timing"]
     return ["## Cost\n",
             f"Wall time {t['wall_s']:.1f} s, {t['rollouts']} rollouts ({t['simulated_steps']:,} integration steps, "
-            f"{t['failed_rollouts']} numerically unstable and discarded), screening step {1e6 * t['screen_dt_s']:g} us, "
+            f"{t['failed_rollouts']} numerically unstable and discarded), "
+            f"screening step {1e6 * t['screen_dt_s']:g} us, "
             f"fit step {1e6 * t['fit_dt_s']:g} us{', quick mode' if t['quick'] else ''}.\n"]
 
 

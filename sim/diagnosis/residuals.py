@@ -33,14 +33,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .describe import RecordingInfo, steady_window
 from ..laws import valve_time_constant
+from .describe import RecordingInfo, steady_window
 from .highband import HighBand, band_powers, hf_block, high_band, noise_powers
-from .noise import (MODEL_FORM_FLOOR, BandLimit, Excess, NoiseSpectrum, band_limit, extend_low,
-                    mean_spectrum,
-                    pooled, spectral_noise_sigma, spectrum_from_segments, white_noise_sigma, white_spectrum)
-from .nuisance import (BlockNuisances, HumSearch, find_mains, hum_lines, line_basis, mostly_nuisance,
-                       quantization_step)
+from .noise import (
+    MODEL_FORM_FLOOR,
+    BandLimit,
+    Excess,
+    band_limit,
+    extend_low,
+    mean_spectrum,
+    pooled,
+    spectral_noise_sigma,
+    spectrum_from_segments,
+    white_noise_sigma,
+    white_spectrum,
+)
+from .nuisance import BlockNuisances, HumSearch, find_mains, hum_lines, line_basis, mostly_nuisance, quantization_step
 
 __all__ = ["SIGNALS", "UNITS", "Target", "Block", "Evaluation", "make_targets", "evaluate", "estimate_noise",
            "predicted_on_grid", "shift_for"]
@@ -178,7 +187,7 @@ class Evaluation:
         """Weighted, decimated residual for least squares (time-domain blocks, then
         high-band blocks): its sum of squares is about n_blocks * score."""
         parts = []
-        for (i, sig), b in self.blocks.items():
+        for (i, _sig), b in self.blocks.items():
             k = targets[i].band.decimation
             r = b.whitened[::k]
             parts.append(r * (b.weight / math.sqrt(len(r))))
@@ -444,8 +453,8 @@ def estimate_noise(targets: list[Target], preds: list, indices: list[int], contr
         p = tg.params
         tau = valve_time_constant(p)
         th = tg.to_grid(tg.inputs)
-        steps = [th[min(int(np.searchsorted(tg.grid, tj)), len(th) - 1)] - th[max(int(np.searchsorted(tg.grid, tj)) - 1, 0)]
-                 for tj in tg.info.jumps]
+        at = [int(np.searchsorted(tg.grid, tj)) for tj in tg.info.jumps]
+        steps = [th[min(k, len(th) - 1)] - th[max(k - 1, 0)] for k in at]
         energy = sum((p.screw_lead * d) ** 2 for d in steps) * tg.sample_period**2 / (24.0 * tau)
         tg.noise["x"] = tg.noise["x"].with_replay(energy / float(tg.grid[-1] - tg.grid[0]), tau)
     # 3. the whitened comparison; mostly nuisance? noise summary; the nominal model's high-band power

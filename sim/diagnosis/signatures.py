@@ -100,7 +100,7 @@ def signatures(targets, ev, preds, *, indices, sig: str, min_frequency: float | 
         from scipy.signal import butter, sosfiltfilt
 
         lows, tot = 0.0, 0.0
-        for tg, y, r in items:
+        for tg, _y, r in items:
             fs = 1.0 / tg.sample_period
             sos = butter(2, 0.5 * min_frequency, fs=fs, output="sos")
             low = sosfiltfilt(sos, r) if len(r) > 30 else r

@@ -385,7 +385,8 @@ def _line_signature(members: list[Component], floor: float) -> tuple[str, list]:
     if phases:
         f = np.array([c.extra["frequency_hz"] for c in phases])
         ph = np.array([c.extra["phase_error_deg"] for c in phases])
-        listing = ", ".join(f"{c.extra['phase_error_deg']:+.1f} deg at {c.extra['frequency_hz']:g} Hz" for c in phases[:6])
+        listing = ", ".join(f"{c.extra['phase_error_deg']:+.1f} deg at {c.extra['frequency_hz']:g} Hz"
+                            for c in phases[:6])
         delay = float(np.sum(f * ph) / np.sum(f * f))          # deg per Hz
         r_delay = float(np.sum((ph - delay * f) ** 2))
         r_const = float(np.sum((ph - np.mean(ph)) ** 2))
@@ -455,14 +456,16 @@ def _signature(kind: str, members: list[Component], floor: float) -> tuple[str, 
     if kind == "band":
         lo = min(c.band_hz[0] for c in members)
         hi = max(c.band_hz[1] for c in members)
-        text = f"residual spectrum above the noise's at {lo:.0f}-{hi:.0f} Hz on {', '.join(sorted({c.label for c in members}))}"
+        where = ", ".join(sorted({c.label for c in members}))
+        text = f"residual spectrum above the noise's at {lo:.0f}-{hi:.0f} Hz on {where}"
         shares = [c.extra.get("time_shares") or {} for c in members]
         trans = [s.get("transitions after the input's jumps") for s in shares if s]
         if trans:
             ts = float(np.mean([s["time_share_transitions"] for s in shares if s]))
             tr = float(np.mean(trans))
             if tr > 1.5 * ts:
-                text += f"; {100 * tr:.0f} % of it in the transitions after the input's jumps ({100 * ts:.0f} % of the time)"
+                text += (f"; {100 * tr:.0f} % of it in the transitions after the input's jumps "
+                         f"({100 * ts:.0f} % of the time)")
             elif tr < 0.5 * ts:
                 text += "; mostly on the settled plateaus (a static error)"
         return text, details

@@ -5,8 +5,15 @@ import numpy as np
 import pytest
 
 from valve2d.sim.campaign import RigNuisances
-from valve2d.sim.diagnosis.noise import (Excess, band_limit, extend_low, pooled, spectrum_from_segments,
-                                         white_noise_sigma, white_spectrum)
+from valve2d.sim.diagnosis.noise import (
+    Excess,
+    band_limit,
+    extend_low,
+    pooled,
+    spectrum_from_segments,
+    white_noise_sigma,
+    white_spectrum,
+)
 
 FS = 10000.0
 RED = RigNuisances(white_frac=0.002, red_frac=0.003, red_corner_hz=80.0)

@@ -2,9 +2,15 @@
 import numpy as np
 import pytest
 
-from valve2d import PAPER, Effect, Run, Sine, simulate_batch
-from valve2d.sim.diagnosis.replay import (REST_SETTLE_S, RecordedCommand, Spec, ambiguous_jumps, measure_signal,
-                                          rest_started)
+from valve2d import PAPER, Effect, Run, simulate_batch
+from valve2d.sim.diagnosis.replay import (
+    REST_SETTLE_S,
+    RecordedCommand,
+    Spec,
+    ambiguous_jumps,
+    measure_signal,
+    rest_started,
+)
 
 
 def test_recorded_command_is_exact_at_samples_and_third_order_between():
