@@ -35,11 +35,12 @@ import numpy as np
 from .describe import steady_window
 from .noise import Z_SIGNIFICANT
 from .residuals import predicted_on_grid
+from .result import pct
 from .spectral import harmonics
+from .structure import cycle_regions
 
 __all__ = ["BlockFeatures", "block_features", "located", "high_band_located"]
 
-_REGION_HALF_WIDTH_DEG = 30.0
 _STEP_TRANSIENT_S = 0.015
 _CONCENTRATED = 1.3          # share / time share above this: the residual concentrates there
 _PERIODIC_SHARE = 0.3
@@ -149,13 +150,7 @@ def block_features(targets, ev, preds, *, indices, params) -> list[BlockFeatures
                 ratio = c_rec / c_sim
                 bf.gain_error = float(abs(ratio) - 1.0)
                 bf.phase_error_deg = float(np.degrees(np.angle(ratio)))
-            psi = 2 * np.pi * f * tw + np.angle(c_sim)
-            cosv = np.abs(np.cos(psi))
-            lim_hi = math.cos(math.radians(_REGION_HALF_WIDTH_DEG))
-            lim_lo = math.sin(math.radians(_REGION_HALF_WIDTH_DEG))
-            masks = {"velocity reversals": cosv >= lim_hi, "mid-stroke": cosv <= lim_lo}
-            masks["flanks"] = ~(masks["velocity reversals"] | masks["mid-stroke"])
-            bf.region_shares = {k: float(np.sum(rw[mk] ** 2) / (np.sum(rw**2) + 1e-300)) for k, mk in masks.items()}
+            bf.region_shares = cycle_regions(tw, f, float(np.angle(c_sim)), rw)
         elif info.kind in ("step", "staircase") and info.jumps:
             t_step = info.jumps[0]
             masks = {"before the step": t < t_step,
@@ -187,10 +182,6 @@ def block_features(targets, ev, preds, *, indices, params) -> list[BlockFeatures
 
 
 # ---------------------------------------------------------------- aggregation
-def _pct(v: float) -> str:
-    return f"{100 * v:.1f} %"
-
-
 def _level(values, v, tol=0.02):
     for lv in values:
         if abs(lv - v) <= tol * max(lv, 1e-9):
@@ -319,7 +310,7 @@ def _entry(sig, kind, members, share) -> dict:
     worst = max(members, key=lambda b: b.excess_nrmse)
     verb = "carry" if kind == "sine" or len(members) > 1 else "carries"
     parts.append(f"{where} {verb} {100 * share:.0f} % of the {sig} residual "
-                 f"(up to {_pct(worst.nrmse)} NRMSE, noise {_pct(worst.noise_nrmse)})")
+                 f"(up to {pct(worst.nrmse)} NRMSE, noise {pct(worst.noise_nrmse)})")
     if region not in ("whole cycle", "whole record"):
         if kind == "sine":
             parts.append(f"{100 * rshare:.0f} % of it at {region} (a third of the cycle)")
@@ -368,18 +359,18 @@ def _overview(sig, blocks) -> str:
             lv = _level(list(levels), b.amplitude_frac)
             levels.setdefault(lv if lv is not None else b.amplitude_frac, []).append(b)
         by_amp = [(lv, float(np.median([b.excess_nrmse for b in bs]))) for lv, bs in sorted(levels.items())]
-        amp_txt = ", ".join(f"{_pct(v)} at {100 * lv:.0f} %" for lv, v in by_amp)
+        amp_txt = ", ".join(f"{pct(v)} at {100 * lv:.0f} %" for lv, v in by_amp)
         words.append(f"excess NRMSE of the dwells by stroke: {amp_txt}{_trend(by_amp, 'stroke')}")
         freqs = {}
         for b in sines:
             freqs.setdefault(b.frequency_hz, []).append(b)
         if len(freqs) > 1:
             by_f = [(f, float(np.median([b.excess_nrmse for b in bs]))) for f, bs in sorted(freqs.items())]
-            f_txt = ", ".join(f"{_pct(v)} at {f:g} Hz" for f, v in by_f)
+            f_txt = ", ".join(f"{pct(v)} at {f:g} Hz" for f, v in by_f)
             words.append(f"by frequency: {f_txt}{_trend(by_f, 'frequency')}")
     others = [b for b in blocks if b.kind != "sine"]
     for b in others:
-        words.append(f"{b.label}: {_pct(b.excess_nrmse)}")
+        words.append(f"{b.label}: {pct(b.excess_nrmse)}")
     return f"{sig}: " + "; ".join(words)
 
 

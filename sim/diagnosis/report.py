@@ -27,6 +27,7 @@ from ..errors import Valve2dError
 from .describe import steady_window
 from .noise import MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE
 from .residuals import SIGNALS, UNITS, predicted_on_grid
+from .result import pct as _pct
 from .spectral import harmonics
 
 __all__ = ["write_report", "write_json", "plot_traces", "plot_residual_map", "plot_bode", "plot_hypotheses",
@@ -36,8 +37,8 @@ _PLOT_UNITS = {"theta": ("deg", 180.0 / math.pi), "x": ("um", 1e6)}
 
 
 def pct(v, digits: int = 2) -> str:
-    """A fraction as a percentage ('-' for None, nan or inf)."""
-    return "-" if v is None or not isinstance(v, (int, float)) or not math.isfinite(v) else f"{100 * v:.{digits}f} %"
+    """A fraction as a percentage, two decimals (result.pct)."""
+    return _pct(v, digits)
 
 
 def _fmt(v, unit: str = "") -> str:

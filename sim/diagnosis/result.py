@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-__all__ = ["VERDICTS", "rounded", "FitFigures", "Explanation", "Rejected", "SplitNames", "RecordingSummary",
+__all__ = ["VERDICTS", "rounded", "pct", "FitFigures", "Explanation", "Rejected", "SplitNames", "RecordingSummary",
            "Diagnosis"]
 
 VERDICTS = ("no_mismatch", "explained", "unexplained", "not_testable")
@@ -19,6 +19,13 @@ def rounded(v, n: int = 5):
     if v is None or isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         return None
     return float(f"{v:.{n}g}")
+
+
+def pct(v, digits: int = 1, sign: bool = False) -> str:
+    """A fraction as a percentage: pct(0.0123) == '1.2 %' ('-' for None, nan or inf)."""
+    if v is None or isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        return "-"
+    return f"{100 * v:{'+' if sign else ''}.{digits}f} %"
 
 
 def _rd(d: dict) -> dict:

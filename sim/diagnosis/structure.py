@@ -50,10 +50,11 @@ from scipy.stats import norm
 
 from .describe import RecordingInfo, steady_window
 from .noise import MODEL_FORM_FLOOR, Z_SIGNIFICANT, BandLimit, NoiseSpectrum
+from .result import pct
 from .spectral import harmonic_fit
 
 __all__ = ["STRUCTURE_Z", "ResidualBlock", "Component", "Structure", "components", "remaining",
-           "residual_blocks", "z_of_f"]
+           "residual_blocks", "z_of_f", "cycle_regions"]
 
 STRUCTURE_Z = Z_SIGNIFICANT
 _TRANSITION_S = 0.015          # after a jump of the input, the valve is in transition
@@ -157,16 +158,18 @@ def _noise_line(b: ResidualBlock, f: float, duration: float) -> float:
     return 2.0 * float(b.noise.at(f)) * float(b.band.gain2(f)) / duration
 
 
-def _regions(b: ResidualBlock, tw, periodic_part, c_model_1) -> dict:
-    f = b.info.frequency_hz
-    psi = 2 * np.pi * f * tw + np.angle(c_model_1)
+def cycle_regions(tw, frequency_hz: float, phase_rad: float, part) -> dict:
+    """Shares of the energy of `part` at the velocity reversals (within 30 deg of the stroke
+    extremes of a motion cos(2 pi f t + phase)), mid-stroke (within 30 deg of its zero
+    crossings) and on the flanks: each a third of the cycle."""
+    psi = 2 * np.pi * frequency_hz * tw + phase_rad
     cosv = np.abs(np.cos(psi))
     hi = math.cos(math.radians(_REGION_HALF_WIDTH_DEG))
     lo = math.sin(math.radians(_REGION_HALF_WIDTH_DEG))
     masks = {"velocity reversals": cosv >= hi, "mid-stroke": cosv <= lo}
     masks["flanks"] = ~(masks["velocity reversals"] | masks["mid-stroke"])
-    tot = float(np.sum(periodic_part**2)) + 1e-300
-    return {k: float(np.sum(periodic_part[m] ** 2) / tot) for k, m in masks.items()}
+    tot = float(np.sum(part**2)) + 1e-300
+    return {k: float(np.sum(part[m] ** 2) / tot) for k, m in masks.items()}
 
 
 def _periodic_components(b: ResidualBlock) -> list[Component]:
@@ -185,7 +188,7 @@ def _periodic_components(b: ResidualBlock) -> list[Component]:
     c_res, c_mod = both[:, 0], both[:, 1]
     excited = {int(round(g / f0)) for g in info.lines_hz} & set(ks.tolist())
     periodic = np.real(np.exp(2j * np.pi * np.outer(tw, ks * f0)) @ c_res)
-    regions = _regions(b, tw, periodic, c_mod[0]) if f0 else {}
+    regions = cycle_regions(tw, f0, float(np.angle(c_mod[0])), periodic) if f0 else {}
     out = []
     base = dict(name=b.name, label=b.label, signal=b.signal, rms=b.rms)
     for k in sorted(excited):
@@ -342,10 +345,6 @@ def components(b: ResidualBlock) -> list[Component]:
 
 
 # ------------------------------------------------------------------ the remaining list
-def _pct(v: float) -> str:
-    return f"{100 * v:+.1f} %"
-
-
 def _trend(xs, ys) -> str:
     """'grows with' / 'falls with' / '' for |ys| against xs (two or more distinct xs)."""
     xs, ys = np.asarray(xs, dtype=float), np.abs(np.asarray(ys, dtype=float))
@@ -372,7 +371,7 @@ def _line_signature(members: list[Component], floor: float) -> tuple[str, list]:
     if gains:
         sign = np.sign([c.extra["gain_error"] for c in gains])
         what = "gain loss" if np.all(sign < 0) else ("gain excess" if np.all(sign > 0) else "gain error")
-        listing = ", ".join(f"{_pct(c.extra['gain_error'])} at {c.extra['frequency_hz']:g} Hz"
+        listing = ", ".join(f"{pct(c.extra['gain_error'], sign=True)} at {c.extra['frequency_hz']:g} Hz"
                             f" ({100 * c.extra['amplitude_frac']:.0f} %)" for c in gains[:6])
         tf = _trend([c.extra["frequency_hz"] for c in gains], [c.extra["gain_error"] for c in gains])
         ta = _trend([c.extra["amplitude_frac"] for c in gains], [c.extra["gain_error"] for c in gains])
