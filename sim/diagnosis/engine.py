@@ -332,7 +332,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
         before_features = block_features(targets, stage_all, stage_preds, indices=compared, params=params)
     timing["stages_s"] = stage_log
     final_fit = None
-    if chosen and sel_idx:
+    if chosen:
         # the chosen combination refitted on the fit and selection splits together (the values
         # and intervals reported); the test split still takes no part
         last = chosen[-1][0]
@@ -370,7 +370,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
     test_before = _sub(ev_nom, test_idx) if test_idx else None
     test_after = _sub(final_eval, test_idx) if test_idx else None
     _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, structure_nom, targets,
-             test_before, test_after, held_idx, test_idx, final_fit)
+             test_before, test_after, held_idx, test_idx, final_fit, bool(sel_idx))
     diag.scores = {"nominal_fit": rounded(nom_fit.score), "nominal_selection": rounded(nom_judge.score)}
     if test_before is not None:
         diag.scores["nominal_test"] = rounded(test_before.score)
@@ -487,8 +487,10 @@ def _finish(diag, clock, timing, replayer, quick, recs, infos, targets, nominal,
 # ------------------------------------------------------------------ verdict
 def _entry_params(fit_res, keys):
     params, interval, ident, stat = {}, {}, {}, {}
-    for h, v, iv, st, ok in zip(fit_res.hypotheses, fit_res.values, fit_res.interval95,
-                                fit_res.interval95_statistical, fit_res.identifiable):
+    n = len(fit_res.hypotheses)
+    none = ((math.nan, math.nan),) * n
+    for h, v, iv, st, ok in zip(fit_res.hypotheses, fit_res.values, fit_res.interval95 or none,
+                                fit_res.interval95_statistical or none, fit_res.identifiable or (False,) * n):
         if h.key in keys:
             params[h.knob.name] = v
             interval[h.knob.name] = (iv[0], iv[1])
@@ -553,7 +555,7 @@ def _cannot_produce(structure, keys) -> str:
 
 
 def _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, structure_nom, targets,
-             test_before, test_after, held_idx, test_idx, final_fit=None):
+             test_before, test_after, held_idx, test_idx, final_fit=None, sel_idx_reported=True):
     chosen_keys = {h.key for c, _ in chosen for h in c.fit.hypotheses}
     alt_keys = {a.new.key for _, info in chosen for a in info["alternatives"]}
     rejected = []
@@ -649,8 +651,10 @@ def _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, s
                       "note": "all values refitted under this alternative: the chosen entry's values are "
                               "conditional on the chosen combination"} for a in info["alternatives"])
         notes = tuple(n for n in reported.notes if any(k in n for k in params) or "step error" in n)
-        if final_fit is not None:
+        if final_fit is not None and sel_idx_reported:
             notes += ("values and intervals refitted on the fit and selection splits together",)
+        elif final_fit is None:
+            notes += ("the final refit failed to simulate: values from the fit split, without an interval",)
         evidence = _evidence(before_all, after_all, targets, info["before_features"])
         if new.kind == "recalibration":
             entries.append(Explanation("recalibration", new.name, new.key, params, interval, stat, ident, evidence,

@@ -115,11 +115,12 @@ def _autocorr_time(r: np.ndarray, max_lag: int = 50) -> float:
 
 
 def fit(ctx: Context, base, hyps, starts, *, indices, dt, max_nfev: int = 12,
-        model_form: dict | None = None) -> FitResult:
+        model_form: dict | None = None, intervals: bool = True) -> FitResult:
     """Least-squares fit of the knobs of `hyps` (jointly) from each start; best kept.
 
     `model_form` {(recording, signal): relative error} raises the model-form floor of
-    the intervals where the replay's own error is measured to be larger."""
+    the intervals where the replay's own error is measured to be larger;
+    `intervals=False` skips them (a candidate being judged needs only its values)."""
     indices = list(indices)
     knobs = [h.knob for h in hyps]
     lo = np.array([k.z_bounds[0] for k in knobs])
@@ -184,7 +185,8 @@ def fit(ctx: Context, base, hyps, starts, *, indices, dt, max_nfev: int = 12,
     sol, ev, values = best
     result = FitResult(tuple(hyps), values, build_spec(base, hyps, values), ev, dt, nfev=total_nfev,
                        converged=bool(sol.status > 0), spec_base=base)
-    _intervals(ctx, result, sol, knobs, lo, hi, indices, dt, jac, model_form or {})
+    if intervals:
+        _intervals(ctx, result, sol, knobs, lo, hi, indices, dt, jac, model_form or {})
     return result
 
 

@@ -334,7 +334,7 @@ def run_stage(ctx, base, *, prior, hyps, fit_idx, judge_idx, quick, stage, base_
         starts = [v + extra for v in _starts(s, prior_v, rng)]
         if earlier and s.hypothesis.key in earlier:      # its own fit of an earlier stage
             starts.append(prior_v + [earlier[s.hypothesis.key]] + extra)
-        res = fit(ctx, base, hyps_joint, starts, indices=fit_idx, dt=dt, max_nfev=nfev)
+        res = fit(ctx, base, hyps_joint, starts, indices=fit_idx, dt=dt, max_nfev=nfev, intervals=False)
         judge_ev = evaluate_values(ctx, base, hyps_joint, [list(res.values)], indices=judge_idx, dt=dt)[0]
         judged.append(Candidate(res, judge_ev.score, base_judge_score, base_fit_score, screened=s,
                                 heldout_eval=judge_ev))
