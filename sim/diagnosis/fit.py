@@ -95,9 +95,19 @@ def build_spec(base, hyps, values):
 def evaluate_values(ctx: Context, base, hyps, values_list, *, indices, dt, full: bool = False) -> list[Evaluation]:
     """Evaluations of several value sets of the same hypotheses (one batch); `full` also
     computes the physical residuals (residuals.evaluate)."""
-    specs = [build_spec(base, hyps, vals) for vals in values_list]
-    preds = ctx.replayer.predict(specs, indices, dt)
-    return [evaluate(ctx.targets, p, indices, full=full) for p in preds]
+    from ..errors import Valve2dError
+    from .residuals import Evaluation
+
+    specs = []
+    for vals in values_list:
+        try:
+            specs.append(build_spec(base, hyps, vals))
+        except Valve2dError:            # a value the effect refuses: this model does not exist
+            specs.append(None)
+    valid = [s for s in specs if s is not None]
+    preds = iter(ctx.replayer.predict(valid, indices, dt)) if valid else iter(())
+    return [evaluate(ctx.targets, next(preds), indices, full=full) if s is not None
+            else Evaluation(0.0, {}, failed=True) for s in specs]
 
 
 def _autocorr_time(r: np.ndarray, max_lag: int = 50) -> float:

@@ -165,6 +165,10 @@ class Entry:
     def hypothesis(self, p: ValveParameters, n: int) -> Hypothesis:
         ref = self.ref(p)
         lo, hi = self.bounds[0] * ref, self.bounds[1] * ref
+        if self.kind == "effect":        # never beyond what the effect itself accepts
+            _, v_lo, v_hi, _ = VOCABULARY[self.name].params[self.knob]
+            lo = max(lo, v_lo * (1 + 1e-9) if v_lo > 0 else (v_lo if not self.log else lo))
+            hi = min(hi, v_hi)
         if self.nominal:
             grid = _factors(ref, lo, hi)
         elif self.signed:

@@ -364,7 +364,9 @@ def run_stage(ctx, base, *, prior, hyps, fit_idx, judge_idx, quick, stage, base_
             c.accepted = True
             c.why = (f"selection score {c.heldout_base:.3g} -> {c.heldout_score:.3g} "
                      f"({_share_words(c.gain, excess)} of the excess removed)")
-    judged.sort(key=lambda c: c.heldout_score)
+    # best first, each parameter charged what it must buy (Occam: of two that explain alike,
+    # the one with fewer parameters, e.g. coil_lag before the voltage drive it is a limit of)
+    judged.sort(key=lambda c: c.heldout_score + PENALTY_PER_PARAMETER * (1 + len(c.screened.hypothesis.companions)))
     return screened, judged
 
 
