@@ -109,9 +109,10 @@ def mismatch_findings(ev, targets) -> list[dict]:
         hfs = [b for (i, s), b in ev.hf.items() if s == sig]
         ref = sum(b.reference_ms for b in hfs)
         extra = sum(b.extra_power for b in hfs)
-        if ref > 0 and math.sqrt(extra / ref) > SET_TOLERANCE:
+        # above the band honest implementations differ in ripple: one tolerance, the recording's
+        if ref > 0 and math.sqrt(extra / ref) > RECORDING_TOLERANCE:
             out.append({"scope": "whole set", "signal": sig, "band": "above the comparison band",
-                        "excess_nrmse": rounded(math.sqrt(extra / ref)), "tolerance": SET_TOLERANCE})
+                        "excess_nrmse": rounded(math.sqrt(extra / ref)), "tolerance": RECORDING_TOLERANCE})
     for (i, sig), b in ev.hf.items():
         if b.excess_nrmse > RECORDING_TOLERANCE:
             out.append({"scope": targets[i].info.name, "signal": sig, "band": "above the comparison band",

@@ -166,13 +166,14 @@ class NoiseSpectrum:
     floor: float = 0.0          # quantization floor [unit^2/Hz]
     band_dof: tuple = ()        # degrees of freedom of the density at each of `freqs`
     replay: tuple = (0.0, 0.0)  # (power, time constant): the replay's own uncertainty, a Lorentzian
+    resolved_hz: float = 0.0    # the lowest frequency the estimate actually resolves (below: extrapolated)
 
     def with_replay(self, power: float, tau: float) -> NoiseSpectrum:
         """The same noise plus the replay's own uncertainty: `power` [unit^2] spread like the
         response of a first-order lag of time constant `tau` (a one-sided Lorentzian)."""
         return NoiseSpectrum(self.freqs, self.density, self.sample_rate_hz,
                              self.source + ", with the replay's uncertainty at the input's jumps", self.dof,
-                             self.floor, self.band_dof, (power, tau))
+                             self.floor, self.band_dof, (power, tau), self.resolved_hz)
 
     def dof_at(self, f: float) -> float:
         """Degrees of freedom of the density estimate near f (inf when not estimated)."""
@@ -315,7 +316,7 @@ def spectrum_from_segments(segments: list, sample_rate_hz: float, source: str, *
     den = sum(wi**2 / nu_i for wi, (nu_i, _) in zip(w, nus))
     dof = sum(w) ** 2 / den if den > 0 else 1.0
     return NoiseSpectrum(np.array(centres), np.array(dens), sample_rate_hz, source, dof, floor,
-                         tuple(nu_i for nu_i, _ in nus))
+                         tuple(nu_i for nu_i, _ in nus), resolved_hz=float(f_ref[1]))
 
 
 def mean_spectrum(spectra: list[NoiseSpectrum], sample_rate_hz: float, source: str = "borrowed",
@@ -330,7 +331,8 @@ def mean_spectrum(spectra: list[NoiseSpectrum], sample_rate_hz: float, source: s
     dens = np.mean([s.at(f) for s in spectra], axis=0)
     dof = sum(s.dof for s in spectra)
     band_dof = tuple(float(sum(s.dof_at(fi) for s in spectra)) for fi in f)
-    return NoiseSpectrum(f, dens, sample_rate_hz, source, dof, floor, band_dof)
+    return NoiseSpectrum(f, dens, sample_rate_hz, source, dof, floor, band_dof,
+                         resolved_hz=min(s.resolved_hz for s in spectra))
 
 
 def extend_low(own: NoiseSpectrum, donors: list[NoiseSpectrum]) -> NoiseSpectrum:
@@ -347,7 +349,7 @@ def extend_low(own: NoiseSpectrum, donors: list[NoiseSpectrum]) -> NoiseSpectrum
     own_dof = own.band_dof if own.band_dof else tuple(own.dof for _ in own.freqs)
     return NoiseSpectrum(np.concatenate([f, own.freqs]), np.concatenate([dens, own.density]), own.sample_rate_hz,
                          own.source + ", below its resolution from the set", own.dof, own.floor,
-                         tuple(dofs) + tuple(own_dof))
+                         tuple(dofs) + tuple(own_dof), resolved_hz=min(d.resolved_hz for d in low))
 
 
 def white_noise_sigma(residual: np.ndarray) -> float:

@@ -186,14 +186,17 @@ class RecordedCommand:
 
     def __call__(self, x):
         x = np.asarray(x, dtype=float)
-        key = (x.shape, float(x.flat[0]), float(x.flat[-1])) if x.size else None
-        memo = getattr(self, "_memo", None)
-        if memo is not None and key is not None and memo[0] == key:
-            return memo[1].copy()
-        out = self._evaluate(x)
-        if key is not None and x.size > 64:      # the simulator asks twice for the same grid
-            object.__setattr__(self, "_memo", (key, out.copy()))
-        return out
+        if x.size <= 64:
+            return self._evaluate(x)
+        key = (x.shape, float(x.flat[0]), float(x.flat[1]), float(x.flat[-1]))
+        memo = self.__dict__.setdefault("_memo", {})
+        hit = memo.get(key)
+        if hit is None:                 # the simulator asks again for the same grids
+            hit = self._evaluate(x)
+            if len(memo) >= 6:
+                memo.pop(next(iter(memo)))
+            memo[key] = hit
+        return hit.copy()
 
     def _evaluate(self, x):
         t, u = self.t, self.u

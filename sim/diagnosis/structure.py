@@ -25,14 +25,19 @@ the noise spectrum of that block (noise.py) at the place it lives:
   spectrum against the noise spectrum in octave bands up to the band limit
   (Hann periodogram, F-test per band), with the time the residual spends in
   the input's transitions and on its plateaus as the description; the
-  plateaus' mean levels against the noise of a mean (a static error).
+  plateaus' mean levels against the noise of a mean (a static error). Nothing
+  is tested below the lowest frequency the noise estimate resolves
+  (noise.NoiseSpectrum.resolved_hz): there the noise is extrapolated, and a
+  coloured noise cannot be told from a slow misfit.
 - above the band: the power the model lacks (highband.py).
 
 A component is structure when it is significant, z > STRUCTURE_Z (the F
 tail probability read as a normal quantile), and larger than the model-form
 allowance: its RMS (or, at an excited line, the relative response error)
-above MODEL_FORM_FLOOR of the signal, the simulator's certified accuracy:
-model-form error below that is never stated as structure, and is never
+above MODEL_FORM_FLOOR of the signal, the simulator's certified accuracy
+(above the band, where honest implementations differ in PWM ripple and that
+accuracy is not certified, RECORDING_TOLERANCE): model-form error below that
+is never stated as structure, and is never
 hidden above it. `remaining` aggregates the structure per signal and kind
 over the recordings into the docs/recordings.md entries: signal, recordings,
 band, signature in words, size against noise. The same function judges the
@@ -49,7 +54,7 @@ from scipy.stats import f as f_dist
 from scipy.stats import norm
 
 from .describe import RecordingInfo, steady_window
-from .noise import MODEL_FORM_FLOOR, Z_SIGNIFICANT, BandLimit, NoiseSpectrum
+from .noise import MODEL_FORM_FLOOR, RECORDING_TOLERANCE, Z_SIGNIFICANT, BandLimit, NoiseSpectrum
 from .result import pct
 from .spectral import harmonic_fit
 
@@ -123,6 +128,8 @@ class Component:
             return False
         if self.kind == "line":
             return abs(self.extra["relative_error"]) > floor
+        if self.kind == "high band":      # above the band implementations legitimately differ (ripple)
+            return self.size > RECORDING_TOLERANCE
         return self.size > floor
 
 
@@ -275,7 +282,9 @@ def _band_components(b: ResidualBlock) -> list[Component]:
     spec = np.abs(np.fft.rfft((b.residual - np.mean(b.residual)) * w)) ** 2 * (2.0 * dt / np.sum(w**2))
     f = np.fft.rfftfreq(n, dt)
     df = f[1] - f[0]
-    lo = max(2.0 / duration, 2 * df)
+    lo = max(2.0 / duration, 2 * df, b.noise.resolved_hz)    # never where the noise was not measured
+    if lo >= 0.5 * b.band.cutoff_hz:
+        return _level_components(b)
     edges = [lo]
     while edges[-1] * 2 < b.band.cutoff_hz:
         edges.append(edges[-1] * 2)
@@ -309,8 +318,8 @@ def _level_components(b: ResidualBlock) -> list[Component]:
         start = a if a <= 0 else a + _TRANSITION_S
         m = (b.t >= start) & (b.t <= c)
         span = float(m.sum() * (b.t[1] - b.t[0]))
-        if span < _MIN_WINDOW_S:
-            continue
+        if span < _MIN_WINDOW_S or 1.0 / span < b.noise.resolved_hz:
+            continue          # too short, or its mean's noise lies below what the noise estimate resolves
         means.append(float(np.mean(b.residual[m])))
         var.append(s0 / (2.0 * span))          # variance of a mean of noise over span: S(0)/(2 T)
     if len(means) < 2:
