@@ -286,7 +286,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
     nom_fit = evaluate_values(ctx, nominal, [], [[]], indices=fit_idx, dt=dt)[0]
     nom_judge = evaluate_values(ctx, nominal, [], [[]], indices=judge_idx, dt=dt)[0]
     rng = np.random.default_rng(seed)
-    base_fit, base_judge = nom_fit.score, nom_judge.score
+    base_fit, judge_base = nom_fit.score, nom_judge
     before_all, before_judge, before_features = ev_nom, nom_judge, features
     prior, stage_log, candidates, chosen = [], [], [], []
     final, final_preds, final_eval, final_structure = nominal, preds, ev_nom, structure_nom
@@ -306,7 +306,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
         earlier = {c.new.key: c.fit.values[len(c.fit.hypotheses) - 1 - len(c.new.companions)]
                    for _, _, js in candidates for c in js}
         screened, judged = run_stage(ctx, nominal, prior=prior, hyps=pool, fit_idx=fit_idx, judge_idx=judge_idx,
-                                     quick=quick, stage=stage, base_fit_score=base_fit, base_judge_score=base_judge,
+                                     quick=quick, stage=stage, base_fit_score=base_fit, base_judge=judge_base,
                                      dt=dt, rng=rng, earlier=earlier, on_refine=refining)
         ctx.progress = None
         candidates.append((stage, screened, judged))
@@ -328,7 +328,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
         if not stage_structure and not mismatch_findings(stage_all, targets):
             break
         prior = list(zip(best.fit.hypotheses, best.fit.values))
-        base_fit, base_judge = best.fit.score, best.heldout_score
+        base_fit, judge_base = best.fit.score, best.heldout_eval
         before_all, before_judge = stage_all, best.heldout_eval
         before_features = block_features(targets, stage_all, stage_preds, indices=compared, params=params)
     timing["stages_s"] = stage_log

@@ -52,7 +52,7 @@ from .noise import (
 from .nuisance import BlockNuisances, HumSearch, find_mains, hum_lines, line_basis, mostly_nuisance, quantization_step
 
 __all__ = ["SIGNALS", "UNITS", "Target", "Block", "Evaluation", "make_targets", "evaluate", "estimate_noise",
-           "predicted_on_grid", "shift_for"]
+           "predicted_on_grid", "shift_for", "chi_square"]
 
 SIGNALS = ("theta", "x")
 UNITS = {"theta": "rad", "x": "m"}
@@ -243,6 +243,21 @@ class Evaluation:
             a, c = coef[1 + 2 * j], coef[2 + 2 * j]
             lines.append((f, float(math.hypot(a, c)), float(math.atan2(a, c))))
         return float(coef[0]), lines
+
+
+def chi_square(targets: list[Target], ev: Evaluation) -> tuple[float, float]:
+    """(X, X_floor) of an evaluation's whitened blocks: X = sum_b nu_b max(ms_b, n_b) / n_b, the
+    chi-square of the residual counted down to the noise only (below it nothing is bought),
+    and X_floor = sum_b nu_b floor^2 ms_signal,b / n_b, the chi-square a model-form misfit of
+    the certified size (MODEL_FORM_FLOOR of every signal) would add."""
+    x = xf = 0.0
+    for (i, sig), b in ev.blocks.items():
+        wt = targets[i].white[sig]
+        if wt.noise_ms <= 0:
+            continue
+        x += wt.dof * max(b.excess.white_ms, wt.noise_ms) / wt.noise_ms
+        xf += wt.dof * (MODEL_FORM_FLOOR**2) * wt.signal_ms / wt.noise_ms
+    return x, xf
 
 
 def shift_for(target: Target, shift: float) -> float:

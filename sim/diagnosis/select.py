@@ -26,13 +26,17 @@ Per stage (forward selection, at most MAX_EFFECTS hypotheses in the model):
    knobs of the same effect (`companions`) fitted jointly;
 3. judge on the selection split. The score is the reduced chi-square of
    residuals.py (about 1 for a model that agrees within noise plus the 0.5 %
-   model-form floor). A hypothesis is accepted when it lowers the selection
-   score, counted down to 1 only (below 1 is noise and model-form error, where
-   no parameter is bought), by at least PENALTY_PER_PARAMETER per fitted parameter (the
-   complexity penalty: half of what the model-form floor alone contributes,
-   so that no parameter is bought for absorbing implementation differences)
-   and by at least a share MIN_SHARE of the excess score (score - 1) still
-   unexplained, and when it also improves the fit split.
+   model-form floor). A hypothesis is accepted when, on the selection split,
+   it lowers the whitened residual's chi-square (counted down to the noise
+   only: below it nothing is bought) by at least, per fitted parameter, the
+   larger of CHI_SQUARE_PER_PARAMETER (a 5-sigma improvement) and
+   MODEL_FORM_SHARE of the chi-square a misfit of the certified model-form
+   size would add there (so that no parameter is bought for absorbing
+   implementation differences, whether noise or the floor dominates); when it
+   removes at least a share MIN_SHARE of the excess score (score - 1) still
+   unexplained; and when it also improves the fit split. Accepted candidates
+   are ranked by their selection score plus PENALTY_PER_PARAMETER per
+   parameter (of two that explain alike, the simpler).
 
 The stage loop (engine.py) stops when the model leaves no structure
 (structure.py) or nothing passes the rule.
@@ -44,12 +48,14 @@ from dataclasses import dataclass
 
 from .fit import FitResult, build_spec, evaluate_values, fit
 from .replay import SCREEN_TIMESTEP_S
-from .residuals import evaluate
+from .residuals import chi_square, evaluate
 
-__all__ = ["PENALTY_PER_PARAMETER", "MIN_SHARE", "MAX_EFFECTS", "FAMILIES", "EQUIVALENT_SHARE", "Splits",
+__all__ = ["PENALTY_PER_PARAMETER", "CHI_SQUARE_PER_PARAMETER", "MODEL_FORM_SHARE", "MIN_SHARE", "MAX_EFFECTS", "FAMILIES", "EQUIVALENT_SHARE", "Splits",
            "Screened", "Candidate", "split", "screen", "run_stage"]
 
-PENALTY_PER_PARAMETER = 0.5
+PENALTY_PER_PARAMETER = 0.5          # score units: ranks candidates (Occam)
+CHI_SQUARE_PER_PARAMETER = 25.0      # a 5-sigma improvement of the selection split's chi-square
+MODEL_FORM_SHARE = 0.5               # ... and half of what a floor-sized model-form misfit adds there
 MIN_SHARE = (0.2, 0.3)        # first stage, later stages
 MAX_EFFECTS = 2
 # Hypotheses the physics makes nearly interchangeable on a standard campaign: the null
@@ -304,7 +310,7 @@ def _starts(s: Screened, prior_v: list, rng) -> list[list[float]]:
     return starts
 
 
-def run_stage(ctx, base, *, prior, hyps, fit_idx, judge_idx, quick, stage, base_fit_score, base_judge_score,
+def run_stage(ctx, base, *, prior, hyps, fit_idx, judge_idx, quick, stage, base_fit_score, base_judge,
               dt, rng, earlier=None, on_refine=None):
     """Screen, refine and judge the hypotheses on top of `prior` [(Hypothesis, value)].
 
@@ -336,18 +342,20 @@ def run_stage(ctx, base, *, prior, hyps, fit_idx, judge_idx, quick, stage, base_
             starts.append(prior_v + [earlier[s.hypothesis.key]] + extra)
         res = fit(ctx, base, hyps_joint, starts, indices=fit_idx, dt=dt, max_nfev=nfev, intervals=False)
         judge_ev = evaluate_values(ctx, base, hyps_joint, [list(res.values)], indices=judge_idx, dt=dt)[0]
-        judged.append(Candidate(res, judge_ev.score, base_judge_score, base_fit_score, screened=s,
+        judged.append(Candidate(res, judge_ev.score, base_judge.score, base_fit_score, screened=s,
                                 heldout_eval=judge_ev))
         if ctx.progress is not None:
             ctx.progress.update(1)
     share = MIN_SHARE[min(stage, len(MIN_SHARE) - 1)]
+    x_before, x_floor = chi_square(ctx.targets, base_judge)
     for c in judged:
         excess = max(c.heldout_base - 1.0, 0.0)
         n_new = 1 + len(c.screened.hypothesis.companions)
-        need = max(PENALTY_PER_PARAMETER * n_new, share * excess)
         fit_gain = c.fit_base - c.fit.score
         # what a score below 1 buys is noise and the model-form floor: no parameter is bought there
         gain = c.heldout_base - max(c.heldout_score, 1.0)
+        x_gain = x_before - chi_square(ctx.targets, c.heldout_eval)[0] if c.heldout_eval.blocks else -math.inf
+        x_need = n_new * max(CHI_SQUARE_PER_PARAMETER, MODEL_FORM_SHARE * x_floor)
         if not math.isfinite(c.heldout_score):
             c.why = "the fitted model could not be simulated on the selection recordings"
         elif fit_gain <= 0:
@@ -355,11 +363,14 @@ def run_stage(ctx, base, *, prior, hyps, fit_idx, judge_idx, quick, stage, base_
         elif excess <= 0:
             c.why = (f"the model already agrees with the selection recordings within noise and the model-form "
                      f"floor (score {c.heldout_base:.3g} <= 1); {c.heldout_score:.3g} would absorb model-form error")
-        elif gain < need:
+        elif gain < share * excess:
             rel = gain / excess if excess > 0 else 0.0
             c.why = (f"selection score {c.heldout_base:.3g} -> {c.heldout_score:.3g}: removes "
-                     f"{100 * max(rel, 0):.0f} % of the excess (needs {100 * share:.0f} % and "
-                     f">= {PENALTY_PER_PARAMETER} per parameter)")
+                     f"{100 * max(rel, 0):.0f} % of the excess (needs {100 * share:.0f} %)")
+        elif x_gain < x_need:
+            c.why = (f"selection score {c.heldout_base:.3g} -> {c.heldout_score:.3g}: chi-square {x_gain:.3g} "
+                     f"lower, not enough for {n_new} parameter(s) (needs {x_need:.3g}: significance, and half of "
+                     f"what a model-form error of the certified size could give)")
         else:
             c.accepted = True
             c.why = (f"selection score {c.heldout_base:.3g} -> {c.heldout_score:.3g} "
