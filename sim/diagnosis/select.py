@@ -50,7 +50,8 @@ from .fit import FitResult, build_spec, evaluate_values, fit
 from .replay import SCREEN_TIMESTEP_S
 from .residuals import chi_square, evaluate
 
-__all__ = ["PENALTY_PER_PARAMETER", "CHI_SQUARE_PER_PARAMETER", "MODEL_FORM_SHARE", "MIN_SHARE", "MAX_EFFECTS", "FAMILIES", "EQUIVALENT_SHARE", "Splits",
+__all__ = ["PENALTY_PER_PARAMETER", "CHI_SQUARE_PER_PARAMETER", "MODEL_FORM_SHARE", "MIN_SHARE", "MAX_EFFECTS",
+           "FAMILIES", "EQUIVALENT_SHARE", "Splits",
            "Screened", "Candidate", "split", "screen", "run_stage"]
 
 PENALTY_PER_PARAMETER = 0.5          # score units: ranks candidates (Occam)
