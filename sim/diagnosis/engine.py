@@ -44,7 +44,7 @@ from .discriminate import candidate_plan, discriminate
 from .fit import Context, evaluate_values, fit, step_error
 from .hypotheses import vocabulary
 from .localize import block_features, high_band_located, located
-from .noise import MAX_SHIFT_S, MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE, Z_SIGNIFICANT
+from .noise import MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE, Z_SIGNIFICANT
 from .progress import Progress
 from .replay import SCREEN_TIMESTEP_S, Replayer, Spec, split_effects
 from .residuals import SIGNALS, estimate_noise, evaluate, make_targets
@@ -253,7 +253,6 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
                      "excess_nrmse": {k: rounded(v) for k, v in ev_nom.excess_nrmse().items()},
                      "nrmse_raw": _raw_nrmse(targets, preds, compared), "findings": findings,
                      "structure": [s.to_json() for s in structure_nom], "overview": overview}
-    diag.time_shift_s = {"nominal": rounded(ev_nom.shift), "final": rounded(ev_nom.shift)}
     outcome = Outcome(diag, recs, infos, targets, nominal, nominal, compared, ev_nom, ev_nom, preds, preds,
                       features)
     if not (findings or structure_nom):
@@ -365,7 +364,6 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
     outcome.final, outcome.final_preds, outcome.final_eval = final, final_preds, final_eval
     diag.command_timing = _command_timing(recs, replayer, ambiguous, all_idx)
     outcome.candidates = candidates
-    diag.time_shift_s["final"] = rounded(final_eval.shift)
 
     # ------------------------------------------------------------------ verdict
     test_before = _sub(ev_nom, test_idx) if test_idx else None
@@ -447,7 +445,7 @@ def _describe_common(diag, targets, nominal, source, mode, preds, indices):
                   "by_signal": sig_noise}
     diag.thresholds = {"band_hz": [0.0, rounded(targets[0].band.cutoff_hz)], "model_form_floor": MODEL_FORM_FLOOR,
                        "set_tolerance": SET_TOLERANCE, "recording_tolerance": RECORDING_TOLERANCE,
-                       "z_significant": Z_SIGNIFICANT, "structure_z": STRUCTURE_Z, "max_time_shift_s": MAX_SHIFT_S,
+                       "z_significant": Z_SIGNIFICANT, "structure_z": STRUCTURE_Z,
                        "penalty_per_parameter": PENALTY_PER_PARAMETER, "min_share": list(MIN_SHARE),
                        "partial_share": PARTIAL_SHARE}
     diag.nominal = {"params_from": source, "effects": [e.to_dict() for e in nominal.all_effects()],

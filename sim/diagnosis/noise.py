@@ -33,7 +33,7 @@ spectrum, the comparison band and the model-form tolerances.
    band-limited below f_c = 1/(2T) (1 kHz for T = 0.5 ms, half the PWM
    frequency: the ripple at 1/T and above is where implementations
    legitimately differ; zero-phase 4th-order Butterworth magnitude applied in
-   the frequency domain). No time shift is fitted (MAX_SHIFT_S = 0): the
+   the frequency domain). No time shift is fitted: the
    simulator's timing agrees with the independent tests/oracle.py to 0.6 us
    (first-harmonic phase within 0.05 deg at 250 Hz), a rig's sample is the
    value at its time stamp, and a delay is physics (sensor_delay, coil_lag),
@@ -64,7 +64,7 @@ from scipy.fft import next_fast_len
 
 from .spectral import mad_sigma, psd
 
-__all__ = ["MODEL_FORM_FLOOR", "SET_TOLERANCE", "RECORDING_TOLERANCE", "Z_SIGNIFICANT", "MAX_SHIFT_S",
+__all__ = ["MODEL_FORM_FLOOR", "SET_TOLERANCE", "RECORDING_TOLERANCE", "Z_SIGNIFICANT",
            "BandLimit", "band_limit", "NoiseSpectrum", "Excess", "pooled", "white_noise_sigma",
            "spectral_noise_sigma", "spectrum_from_segments", "white_spectrum", "mean_spectrum", "extend_low"]
 
@@ -72,7 +72,6 @@ MODEL_FORM_FLOOR = 0.005
 SET_TOLERANCE = 0.0075
 RECORDING_TOLERANCE = 0.02
 Z_SIGNIFICANT = 4.0
-MAX_SHIFT_S = 0.0
 _C84 = 70.0           # sum of squared coefficients of the 4th difference (1,4,6,4,1)
 _FILTER_ORDER = 4
 _SMOOTH_DECADE = 1.0 / 6.0

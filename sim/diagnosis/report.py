@@ -429,8 +429,8 @@ def _mismatch_lines(outcome, res):
     if ev is None:
         return ["Nothing could be compared.\n"]
     L = [f"Compared below f_c = {outcome.targets[outcome.compared[0]].band.cutoff_hz:g} Hz (half the PWM frequency "
-         f"1/T, where implementations legitimately differ in ripple), with the offsets, hum lines and a common time "
-         f"shift of at most {1e6 * res['thresholds']['max_time_shift_s']:g} us profiled out; the part of the residual "
+         f"1/T, where implementations legitimately differ in ripple), with the offsets and hum lines profiled out and "
+         f"every frequency weighed by its own noise; the part of the residual "
          f"the noise spectrum explains is removed. A signal over the whole set is a mismatch above "
          f"{100 * SET_TOLERANCE:.2f} % excess NRMSE, a single recording above {100 * RECORDING_TOLERANCE:.0f} %, each "
          f"only when also significant against its noise; any structure above the simulator's certified "

@@ -10,9 +10,8 @@ imposed input). For a model's prediction y (on the simulation grid):
    then read on a uniform grid for the spectral work (that only touches the
    residual, whose noise spectrum is estimated the same way);
 2. r is band-limited (noise.BandLimit) and the nuisances are profiled out by
-   least squares: the offset and the recording's hum lines (nuisance.py) (a
-   common time shift, linearised as r(s) = r(0) + s y', is supported but off:
-   noise.MAX_SHIFT_S = 0 says why);
+   least squares: the offset and the recording's hum lines (nuisance.py); no
+   time shift is fitted (noise.py says why);
 3. the block is weighted by w = 1 / sqrt(noise ms + (MODEL_FORM_FLOOR * RMS)^2),
    the residual an honest model leaves, so that a model's score, the mean
    over blocks of mean(w^2 r^2), is a reduced chi-square that is about 1 or
@@ -271,14 +270,9 @@ def predicted_on_grid(target: Target, pred, sig: str, shift: float) -> np.ndarra
     return target.to_grid(np.interp(target.t - shift_for(target, shift), pred.t, getattr(pred, sig)))
 
 
-def _rows(tg: Target, pred, sig: str, rate: bool = True) -> tuple:
-    """Raw residual (and the predicted rate), at the recording's times, on its grid."""
-    y = getattr(pred, sig)
-    r = tg.to_grid(tg.recorded[sig] - np.interp(tg.t, pred.t, y))
-    if not rate:
-        return (r,)
-    dy = np.gradient(y, pred.t) if len(y) > 1 else np.zeros_like(y)
-    return r, tg.to_grid(np.interp(tg.t, pred.t, dy))  # the rate, for a time shift (unused: MAX_SHIFT_S = 0)
+def _residual(tg: Target, pred, sig: str) -> np.ndarray:
+    """Raw residual at the recording's own times, on its grid."""
+    return tg.to_grid(tg.recorded[sig] - np.interp(tg.t, pred.t, getattr(pred, sig)))
 
 
 def evaluate(targets: list[Target], preds: list, indices: list[int], shift: float | None = None, *,
@@ -289,7 +283,7 @@ def evaluate(targets: list[Target], preds: list, indices: list[int], shift: floa
     `full=False` computes only what a fit needs (the whitened residual, its score
     and vector), not the physical residual that NRMSE, structure and figures read.
     `shift` is kept for the callers that pass one; no time shift is applied
-    (noise.MAX_SHIFT_S = 0 says why)."""
+    (noise.py says why)."""
     del shift
     if any(p is None for p in preds):
         return Evaluation(0.0, {}, failed=True)
@@ -298,7 +292,7 @@ def evaluate(targets: list[Target], preds: list, indices: list[int], shift: floa
         tg = targets[i]
         if not tg.signals:
             continue
-        rows = [_rows(tg, pred, sig, rate=False)[0] for sig in tg.signals]
+        rows = [_residual(tg, pred, sig) for sig in tg.signals]
         n = len(tg.grid)
         spec, m, pad = tg.band.spectrum(np.vstack(rows))
         gains = np.vstack([tg.white[sig].gain for sig in tg.signals])
@@ -388,7 +382,7 @@ def estimate_noise(targets: list[Target], preds: list, indices: list[int], contr
     for i, pred in zip(indices, preds):
         tg = targets[i]
         for sig in tg.measured:
-            raw[i, sig] = _rows(tg, pred, sig, rate=False)[0]
+            raw[i, sig] = _residual(tg, pred, sig)
     # 1. hum: one mains family per signal over the set, searched where the model's misfit
     #    cannot look like a line (a periodic recording's residual minus its period mean)
     searches = {}

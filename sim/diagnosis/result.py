@@ -165,7 +165,6 @@ class Diagnosis:
     scores: dict = field(default_factory=dict)
     noise: dict = field(default_factory=dict)
     thresholds: dict = field(default_factory=dict)
-    time_shift_s: dict = field(default_factory=dict)
     nominal: dict = field(default_factory=dict)
     recordings: list = field(default_factory=list)             # [RecordingSummary]
     discriminating_experiment: list = field(default_factory=list)
@@ -210,7 +209,7 @@ class Diagnosis:
         if self.suggestion:
             out["suggestion"] = self.suggestion
         out.update({"limitations": list(self.limitations), "hypotheses": self.hypotheses, "scores": self.scores,
-                    "noise": self.noise, "thresholds": self.thresholds, "time_shift_s": self.time_shift_s,
+                    "noise": self.noise, "thresholds": self.thresholds,
                     "nominal": self.nominal, "recordings": [r.to_json() for r in self.recordings],
                     "timing": self.timing})
         return _clean(out)
