@@ -75,6 +75,20 @@ def test_rig_control_with_offset_hum_and_coloured_noise_gives_no_claim(outcomes,
     assert res["command_timing"]["r5"]["ambiguous_jumps_s"] == pytest.approx([0.025, 0.05, 0.0751], abs=1e-6)
 
 
+def test_irregular_sample_times_control_gives_no_claim_and_a_friction_is_found(tmp_path):
+    """Jittered sample times (the t column holds the real instants): the model is read there."""
+    jitter = C.RigNuisances(offset_frac=0.01, hum_frac=(0.004,), white_frac=0.002, red_frac=0.002,
+                            jitter_frac=0.3)
+    small = K.STANDARD[:4]
+    res = diagnose(K.write_set(tmp_path / "jitter", small, nuisances=jitter, seed=11), quick=True,
+                   progress=False).result
+    assert res["verdict"] == "no_mismatch", (res["mismatch"]["findings"], res["mismatch"]["structure"])
+    assert not any(r["uniform_sampling"] for r in res["recordings"])
+    res = diagnose(K.write_set(tmp_path / "jitter_friction", small, nuisances=jitter, seed=12,
+                               effects=[Effect("rotary_friction", {"T_f": 0.012})]), quick=True, progress=False).result
+    assert res["verdict"] == "explained" and [e["effect"] for e in res["explanation"]] == ["rotary_friction"]
+
+
 def test_oracle_control_gives_no_claim(tmp_path):
     """The truth from the independent implementation of docs/physics.md, with a rig's nuisances."""
     d = K.oracle_set(tmp_path / "oracle", K.STANDARD[:3], seed=5)

@@ -129,7 +129,7 @@ def block_features(targets, ev, preds, *, indices, params) -> list[BlockFeatures
             i, sig, info.label, info.kind, info.experiment, info.amplitude_frac, info.frequency_hz,
             b.excess.nrmse, b.excess.excess_nrmse, b.excess.noise_nrmse,
             b.excess.z > Z_SIGNIFICANT, _spectral_band(t, r))
-        rec = tg.band.apply(tg.recorded[sig])
+        rec = tg.band.apply(tg.to_grid(tg.recorded[sig]))
         simf = tg.band.apply(sim)
         if info.periodic:
             f = info.frequency_hz
