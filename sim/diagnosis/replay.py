@@ -311,22 +311,29 @@ class Replayer:
         """The rest-started run that replays recording i under `spec`, and its lead time."""
         rec = self.recordings[i]
         t = rec.t - rec.t[0]
-        if rec.experiment == "valve":
-            # the imposed rotation, as the theta sensor saw it undone; a jump of it happened
-            # somewhere in its sample interval: at the middle, to half a sample
-            s = spec.sensor_of("theta")
-            command = RecordedCommand(t - s["tau"], np.asarray(rec.theta, dtype=float) / s["k"],
-                                      self._jump_index.get(i, ()), midpoint=True)
-        else:
-            idx, early = self.jumps.get(i, ((), ()))
-            all_jumps = self._jump_index.get(i, ())
-            early_all = tuple(early[idx.index(j)] if j in idx else False for j in all_jumps)
-            command = RecordedCommand(t, np.asarray(rec.u, dtype=float), all_jumps, early_all)
+        key = (i, self._input_key(rec, spec), self._key_jumps(i))
+        command = self._commands.get(key)       # one object per input: it remembers its grids
+        if command is None:
+            if rec.experiment == "valve":
+                # the imposed rotation, as the theta sensor saw it undone; a jump of it happened
+                # somewhere in its sample interval: at the middle, to half a sample
+                s = spec.sensor_of("theta")
+                command = RecordedCommand(t - s["tau"], np.asarray(rec.theta, dtype=float) / s["k"],
+                                          self._jump_index.get(i, ()), midpoint=True)
+            else:
+                idx, early = self.jumps.get(i, ((), ()))
+                all_jumps = self._jump_index.get(i, ())
+                early_all = tuple(early[idx.index(j)] if j in idx else False for j in all_jumps)
+                command = RecordedCommand(t, np.asarray(rec.u, dtype=float), all_jumps, early_all)
+            if len(self._commands) > 4 * len(self.recordings) + 16:
+                self._commands.clear()
+            self._commands[key] = command
         duration = math.ceil((t[-1] + 2 * dt) / _DURATION_QUANTUM_S) * _DURATION_QUANTUM_S
         run = Run(command, duration, spec.params, spec.effects, rec.experiment, spec.mode, dt, rec.name)
         return rest_started(run)
 
     _jump_index: dict = field(default_factory=dict)   # recording -> every jump's sample index
+    _commands: dict = field(default_factory=dict)     # (recording, input key, jump flags) -> RecordedCommand
 
     def set_jumps(self, i: int, jump_times: tuple) -> tuple:
         """Record recording i's jumps (times, describe.py); returns the ambiguous ones."""

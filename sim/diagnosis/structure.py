@@ -194,8 +194,7 @@ def _periodic_components(b: ResidualBlock) -> list[Component]:
     both = harmonic_fit(tw, np.column_stack([b.residual[m], b.model[m]]), f0, ks)
     c_res, c_mod = both[:, 0], both[:, 1]
     excited = {int(round(g / f0)) for g in info.lines_hz} & set(ks.tolist())
-    periodic = np.real(np.exp(2j * np.pi * np.outer(tw, ks * f0)) @ c_res)
-    regions = cycle_regions(tw, f0, float(np.angle(c_mod[0])), periodic) if f0 else {}
+    regions = {}      # filled below, only if something here is significant (it costs a synthesis)
     out = []
     base = dict(name=b.name, label=b.label, signal=b.signal, rms=b.rms)
     for k in sorted(excited):
@@ -230,6 +229,9 @@ def _periodic_components(b: ResidualBlock) -> list[Component]:
                              extra={"parity": name, "top": [k for _, k in shares[:3]], "frequency_hz": f0,
                                     "amplitude_frac": info.amplitude_frac, "regions": regions,
                                     "experiment": info.experiment}))
+    if any(c.z > STRUCTURE_Z for c in out):
+        periodic = np.real(np.exp(2j * np.pi * np.outer(tw, ks * f0)) @ c_res)
+        regions.update(cycle_regions(tw, f0, float(np.angle(c_mod[0])), periodic))
     # the start-up transient before the steady window
     early = (b.t >= info.motion[0]) & (b.t < tw[0])
     out += _window_component(b, early, "transient", "the start-up transient")
