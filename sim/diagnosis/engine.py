@@ -350,6 +350,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
                     f"{100 * MODEL_FORM_FLOOR:.1f} %: the intervals allow for it")
         except FloatingPointError:
             final_fit = None
+        ctx.progress.update(1)
         ctx.progress = None
         if final_fit is not None:
             final = final_fit.spec
