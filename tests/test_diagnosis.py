@@ -134,7 +134,8 @@ def test_unexplained_backlash_outside_the_vocabulary(outcomes):
     assert res["verdict"] == "unexplained"
     assert _claims(res) == []
     assert any(s["signal"] == "theta" for s in res["remaining"])
-    assert not any(s["signal"] == "x" and s["kind"] == "line" for s in res["remaining"])
+    # x is untouched by a dead band in the theta sensor: the nominal model leaves no x structure
+    assert not any(s["signal"] == "x" for s in res["mismatch"]["structure"])
     assert "dead band" in res["suggestion"]["by_signal"]["theta"]["signature"]
 
 
