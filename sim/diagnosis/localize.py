@@ -32,10 +32,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .describe import harmonics, steady_window
+from .describe import steady_window
+from .noise import Z_SIGNIFICANT
 from .residuals import predicted_on_grid
+from .result import pct
+from .spectral import harmonics
+from .structure import cycle_regions
 
-_REGION_HALF_WIDTH_DEG = 30.0
+__all__ = ["BlockFeatures", "block_features", "located", "high_band_located"]
+
 _STEP_TRANSIENT_S = 0.015
 _CONCENTRATED = 1.3          # share / time share above this: the residual concentrates there
 _PERIODIC_SHARE = 0.3
@@ -108,7 +113,7 @@ def _periodicity(theta, r, pitch):
     return main, control
 
 
-def block_features(targets, ev, preds, indices, params) -> list[BlockFeatures]:
+def block_features(targets, ev, preds, *, indices, params) -> list[BlockFeatures]:
     """Features of every block of `ev` (preds aligned with `indices`)."""
     pred_of = dict(zip(indices, preds))
     pitches = {"step dtheta": params.dtheta, "detent pitch 2pi/(4Z)": 2 * np.pi / (4 * params.Z),
@@ -117,16 +122,16 @@ def block_features(targets, ev, preds, indices, params) -> list[BlockFeatures]:
     for (i, sig), b in ev.blocks.items():
         tg = targets[i]
         info = tg.info
-        t, r = tg.t, b.residual
+        t, r = tg.grid, b.residual
         pred = pred_of[i]
         sim = predicted_on_grid(tg, pred, sig, ev.shift)
         bf = BlockFeatures(
             i, sig, info.label, info.kind, info.experiment, info.amplitude_frac, info.frequency_hz,
             b.excess.nrmse, b.excess.excess_nrmse, b.excess.noise_nrmse,
-            b.excess.exceeds(0.0), _spectral_band(t, r))
-        rec = tg.band.apply(tg.recorded[sig])
+            b.excess.z > Z_SIGNIFICANT, _spectral_band(t, r))
+        rec = tg.band.apply(tg.to_grid(tg.recorded[sig]))
         simf = tg.band.apply(sim)
-        if info.kind == "sine" and info.frequency_hz:
+        if info.periodic:
             f = info.frequency_hz
             m = steady_window(info, t)
             tw, rw = t[m], r[m]
@@ -145,21 +150,15 @@ def block_features(targets, ev, preds, indices, params) -> list[BlockFeatures]:
                 ratio = c_rec / c_sim
                 bf.gain_error = float(abs(ratio) - 1.0)
                 bf.phase_error_deg = float(np.degrees(np.angle(ratio)))
-            psi = 2 * np.pi * f * tw + np.angle(c_sim)
-            cosv = np.abs(np.cos(psi))
-            lim_hi = math.cos(math.radians(_REGION_HALF_WIDTH_DEG))
-            lim_lo = math.sin(math.radians(_REGION_HALF_WIDTH_DEG))
-            masks = {"velocity reversals": cosv >= lim_hi, "mid-stroke": cosv <= lim_lo}
-            masks["flanks"] = ~(masks["velocity reversals"] | masks["mid-stroke"])
-            bf.region_shares = {k: float(np.sum(rw[mk] ** 2) / (np.sum(rw**2) + 1e-300)) for k, mk in masks.items()}
-        elif info.kind == "step":
-            t_step = _step_time(tg, info)
+            bf.region_shares = cycle_regions(tw, f, float(np.angle(c_sim)), rw)
+        elif info.kind in ("step", "staircase") and info.jumps:
+            t_step = info.jumps[0]
             masks = {"before the step": t < t_step,
                      "step transient": (t >= t_step) & (t < t_step + _STEP_TRANSIENT_S),
                      "settled after the step": t >= t_step + _STEP_TRANSIENT_S}
             bf.region_shares = {k: float(np.sum(r[mk] ** 2) / (np.sum(r**2) + 1e-300)) for k, mk in masks.items()}
         elif info.kind == "chirp" and tg.inputs is not None:
-            fi = _instantaneous_frequency(t, tg.inputs)
+            fi = _instantaneous_frequency(t, tg.to_grid(tg.inputs))
             if fi is not None:
                 w = r**2
                 order = np.argsort(fi)
@@ -182,19 +181,7 @@ def block_features(targets, ev, preds, indices, params) -> list[BlockFeatures]:
     return out
 
 
-def _step_time(tg, info):
-    y = tg.inputs
-    if y is None:
-        return info.settle_time
-    k = int(np.argmax(np.abs(np.diff(y))))
-    return float(tg.t[k + 1])
-
-
 # ---------------------------------------------------------------- aggregation
-def _pct(v: float) -> str:
-    return f"{100 * v:.1f} %"
-
-
 def _level(values, v, tol=0.02):
     for lv in values:
         if abs(lv - v) <= tol * max(lv, 1e-9):
@@ -298,7 +285,7 @@ def located(features: list[BlockFeatures]) -> tuple[list[dict], dict]:
                 groups.setdefault(("sine", lv), []).append(b)
             else:
                 groups.setdefault((b.kind, b.label), []).append(b)
-        for (kind, key), members in groups.items():
+        for (kind, _key), members in groups.items():
             energy = sum(b.energy for b in members)
             share = energy / total
             if share < _LOCATED_MIN_SHARE:
@@ -323,7 +310,7 @@ def _entry(sig, kind, members, share) -> dict:
     worst = max(members, key=lambda b: b.excess_nrmse)
     verb = "carry" if kind == "sine" or len(members) > 1 else "carries"
     parts.append(f"{where} {verb} {100 * share:.0f} % of the {sig} residual "
-                 f"(up to {_pct(worst.nrmse)} NRMSE, noise {_pct(worst.noise_nrmse)})")
+                 f"(up to {pct(worst.nrmse)} NRMSE, noise {pct(worst.noise_nrmse)})")
     if region not in ("whole cycle", "whole record"):
         if kind == "sine":
             parts.append(f"{100 * rshare:.0f} % of it at {region} (a third of the cycle)")
@@ -372,18 +359,18 @@ def _overview(sig, blocks) -> str:
             lv = _level(list(levels), b.amplitude_frac)
             levels.setdefault(lv if lv is not None else b.amplitude_frac, []).append(b)
         by_amp = [(lv, float(np.median([b.excess_nrmse for b in bs]))) for lv, bs in sorted(levels.items())]
-        amp_txt = ", ".join(f"{_pct(v)} at {100 * lv:.0f} %" for lv, v in by_amp)
+        amp_txt = ", ".join(f"{pct(v)} at {100 * lv:.0f} %" for lv, v in by_amp)
         words.append(f"excess NRMSE of the dwells by stroke: {amp_txt}{_trend(by_amp, 'stroke')}")
         freqs = {}
         for b in sines:
             freqs.setdefault(b.frequency_hz, []).append(b)
         if len(freqs) > 1:
             by_f = [(f, float(np.median([b.excess_nrmse for b in bs]))) for f, bs in sorted(freqs.items())]
-            f_txt = ", ".join(f"{_pct(v)} at {f:g} Hz" for f, v in by_f)
+            f_txt = ", ".join(f"{pct(v)} at {f:g} Hz" for f, v in by_f)
             words.append(f"by frequency: {f_txt}{_trend(by_f, 'frequency')}")
     others = [b for b in blocks if b.kind != "sine"]
     for b in others:
-        words.append(f"{b.label}: {_pct(b.excess_nrmse)}")
+        words.append(f"{b.label}: {pct(b.excess_nrmse)}")
     return f"{sig}: " + "; ".join(words)
 
 

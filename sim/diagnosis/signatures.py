@@ -23,6 +23,8 @@ from scipy.optimize import minimize_scalar
 
 from .residuals import predicted_on_grid
 
+__all__ = ["MIN_SHARE", "signatures"]
+
 MIN_SHARE = 0.5
 
 
@@ -46,7 +48,7 @@ def _lstsq_share(r_list, X_list) -> tuple[float, np.ndarray]:
     return (1.0 - float(np.sum((r - X @ coef) ** 2)) / sst if sst > 0 else 0.0), coef
 
 
-def signatures(targets, ev, preds, indices, sig: str, min_frequency: float | None) -> list[dict]:
+def signatures(targets, ev, preds, *, indices, sig: str, min_frequency: float | None) -> list[dict]:
     """Signatures of signal `sig` over the blocks of `ev`, best first."""
     pred_of = dict(zip(indices, preds))
     items = []
@@ -88,7 +90,7 @@ def signatures(targets, ev, preds, indices, sig: str, min_frequency: float | Non
                           f"signal vs {100 * coef[0]:+.2f} % near zero"})
     X, R = [], []
     for tg, y, r in items:
-        tt = tg.t / tg.t[-1]
+        tt = tg.grid / tg.grid[-1]
         X.append(np.column_stack([tg.band.apply(y), tg.band.apply(tt * y)]))
         R.append(r)
     share, coef = _lstsq_share(R, X)
@@ -98,7 +100,7 @@ def signatures(targets, ev, preds, indices, sig: str, min_frequency: float | Non
         from scipy.signal import butter, sosfiltfilt
 
         lows, tot = 0.0, 0.0
-        for tg, y, r in items:
+        for tg, _y, r in items:
             fs = 1.0 / tg.sample_period
             sos = butter(2, 0.5 * min_frequency, fs=fs, output="sos")
             low = sosfiltfilt(sos, r) if len(r) > 30 else r
