@@ -29,12 +29,12 @@ from pathlib import Path
 import numpy as np
 
 from valve2d.sim.diagnosis import diagnose
-from valve2d.sim.diagnosis.report import write_json, write_report
+from valve2d.sim.diagnosis.report import write_report
 from valve2d.sim.diagnosis.residuals import predicted_on_grid
 from valve2d.sim.discovery import Term
 from valve2d.sim.discovery.campaigns import write_campaign
-from valve2d.sim.discovery.cli_hook import write_discovery
 from valve2d.sim.parameters import PAPER
+from valve2d.sim.report.plots import pyplot, save
 
 HERE = Path(__file__).resolve().parent
 TRUTH = Term("rotor_torque", "sine", "electrical_angle", 0.006, 2.0, 0.0)
@@ -42,11 +42,7 @@ SEED = 8008
 
 
 def figure(outcome, entry, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     res = outcome.result
     d = res["discovery"]
     names = {tg.info.name: tg for tg in outcome.targets}
@@ -55,15 +51,16 @@ def figure(outcome, entry, path: Path) -> None:
              for k, b in outcome.nominal_eval.blocks.items() if k[1] == "theta"]
     _, (i, sig) = max(gains)
     tg = outcome.targets[i]
-    t = tg.t
     f0 = tg.info.frequency_hz or 50.0
-    m = t >= t[-1] - 3.0 / f0
-    nom = predicted_on_grid(tg, outcome.nominal_preds[i], sig, outcome.nominal_eval.shift)
-    fin = predicted_on_grid(tg, outcome.final_preds[i], sig, outcome.final_eval.shift)
+    k = outcome.compared.index(i)           # predictions are kept for the compared recordings
+    nom = predicted_on_grid(tg, outcome.nominal_preds[k], sig, outcome.nominal_eval.shift)
+    fin = predicted_on_grid(tg, outcome.final_preds[k], sig, outcome.final_eval.shift)
     deg = 180 / math.pi
     fig, ax = plt.subplots(2, 2, figsize=(12, 7.2))
     a = ax[0, 0]
-    a.plot(t[m] * 1e3, tg.recorded[sig][m] * deg, color="0.6", lw=0.8, label="recorded")
+    t, rec = tg.grid, tg.to_grid(tg.recorded[sig])
+    m = t >= t[-1] - 3.0 / f0
+    a.plot(t[m] * 1e3, rec[m] * deg, color="0.6", lw=0.8, label="recorded")
     a.plot(t[m] * 1e3, nom[m] * deg, color="tab:blue", lw=1.2, label="nominal model")
     a.plot(t[m] * 1e3, fin[m] * deg, color="tab:red", lw=1.2, ls="--", label="with the discovered term")
     a.set_title(f"{tg.info.label}: spool angle theta", fontsize=10)
@@ -71,11 +68,12 @@ def figure(outcome, entry, path: Path) -> None:
     a.set_ylabel("theta [deg]")
     a.legend(fontsize=8)
     a = ax[1, 0]
-    a.plot(t[m] * 1e3, tg.band.apply(tg.recorded[sig] - nom)[m] * deg, color="tab:blue", lw=1.0,
+    a.plot(t[m] * 1e3, tg.band.apply(rec - nom)[m] * deg, color="tab:blue", lw=1.0,
            label="recorded - nominal")
-    a.plot(t[m] * 1e3, tg.band.apply(tg.recorded[sig] - fin)[m] * deg, color="tab:red", lw=1.0,
+    a.plot(t[m] * 1e3, tg.band.apply(rec - fin)[m] * deg, color="tab:red", lw=1.0,
            label="recorded - discovered model")
-    a.set_title(f"residual below {tg.band.cutoff_hz:g} Hz (noise {100 * tg.sigma['theta'] / PAPER.full_stroke:.1f} "
+    sigma = tg.noise["theta"].sigma_per_sample
+    a.set_title(f"residual below {tg.band.cutoff_hz:g} Hz (noise {100 * sigma / PAPER.full_stroke:.1f} "
                 f"% of full scale per sample)", fontsize=10)
     a.set_xlabel("t [ms]")
     a.set_ylabel("theta residual [deg]")
@@ -106,8 +104,7 @@ def figure(outcome, entry, path: Path) -> None:
     a.set_title("recordings that took no part in fitting the term", fontsize=10)
     a.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
 
 
 def main():
@@ -127,8 +124,7 @@ def main():
     res = outcome.result
     report = campaign.parent / f"{campaign.name}_diagnosis" / "diagnosis.md"
     report.parent.mkdir(parents=True, exist_ok=True)
-    write_discovery(outcome, report, str(campaign), write_report)
-    write_json(res, report.with_suffix(".json"))
+    write_report(outcome, report, str(campaign), json_path=report.with_suffix(".json"))
     shutil.copy(report.with_name("diagnosis_discovered.json"), out / "discovered_model.json")
     entries = [e for e in res["explanation"] if e.get("discovered")]
     if not entries:
@@ -148,13 +144,15 @@ def main():
         f"- amplitude {1e3 * entry['params']['amplitude']:.3f} mN m, 95 % "
         f"[{1e3 * entry['interval95']['amplitude'][0]:.3f}, {1e3 * entry['interval95']['amplitude'][1]:.3f}]; "
         f"phase {math.degrees(entry['params']['phase']):.1f} deg",
-        f"- NRMSE (set) {100 * f['nrmse_before']:.2f} % -> {100 * f['nrmse_after']:.2f} %; held-out (selection: "
-        f"{', '.join(d['splits']['selection'])}) {100 * f['heldout_nrmse_before']:.2f} % -> "
+        f"- NRMSE (set) {100 * f['nrmse_before']:.2f} % -> {100 * f['nrmse_after']:.2f} %; held-out (selection "
+        f"and test: {', '.join(d['splits']['selection'] + d['splits']['test'])}) "
+        f"{100 * f['heldout_nrmse_before']:.2f} % -> "
         f"{100 * f['heldout_nrmse_after']:.2f} %; test ({', '.join(d['splits']['test'])}) "
         f"{100 * f['test_nrmse_before']:.2f} % -> {100 * f['test_nrmse_after']:.2f} %",
         "- resembles: " + "; ".join(f"{r['effect']} (correlation {r['correlation']:.2f}; {r['why_rejected']})"
                                      for r in entry.get("resembles", [])),
-        f"- remaining: {res.get('remaining') or 'nothing beyond noise and tolerance'}",
+        "- remaining: " + ("; ".join(r["signature"] for r in res.get("remaining", []))
+                           or "no structure the noise does not explain"),
         f"- the whole diagnosis {wall:.0f} s wall, the discovery stage {res['timing'].get('discovery_s')} s "
         f"({d['rollouts']} rollouts); {len(d['judged'])} candidate models refitted, library of {d['library_size']}",
     ]

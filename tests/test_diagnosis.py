@@ -46,8 +46,10 @@ def sets(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def outcomes(sets):
-    out = {k: diagnose(v, quick=True, progress=False) for k, v in sets.items() if k != "lowpass"}
-    out["lowpass"] = diagnose(sets["lowpass"], quick=True, progress=False, only=DELAYS_AND_GAINS)
+    # the vocabulary's verdicts alone: what the discovery stage makes of a residual the
+    # vocabulary leaves (the backlash, outside it) is tests/test_discovery_engine.py's
+    out = {k: diagnose(v, quick=True, progress=False, discover=False) for k, v in sets.items() if k != "lowpass"}
+    out["lowpass"] = diagnose(sets["lowpass"], quick=True, progress=False, only=DELAYS_AND_GAINS, discover=False)
     return out
 
 

@@ -49,7 +49,7 @@ def test_diagnose_discovers_a_sensor_play_end_to_end(play_run, capsys):
     assert "play" in entry["words"] and "theta sensor" in entry["words"]
     # what remains is where the theta sensor's play is an input: on the valve rig the recorded theta
     # is inverted to first order in the term (docs/physics.md 12.3), not exactly
-    assert all(r["scope"].startswith("valve_") for r in res["remaining"]), res["remaining"]
+    assert all(name.startswith("valve_") for r in res["remaining"] for name in r["recordings"]), res["remaining"]
     d = res["discovery"]
     assert d["found"] and d["splits"]["selection"] and not set(d["splits"]["test"]) & set(d["splits"]["selection"])
     assert d["rollouts"] > 0 and res["timing"]["discovery_s"] > 0
@@ -96,12 +96,14 @@ def _with_nuisances(path, rng):
 
 
 def test_controls_end_without_a_discovered_term(tmp_path):
+    """Model-form differences (the truth at a finer step; no stamp lag: that is a sensor
+    delay, physics, since no time shift is fitted), then also a rig's nuisances."""
     clean = tmp_path / "clean"
-    write_campaign(clean, (), plan=PLAN, seed=31, dt=12.5e-6, time_offset=20e-6)
+    write_campaign(clean, (), plan=PLAN, seed=31, dt=12.5e-6)
     res = diagnose(clean, quick=True, progress=False, discover=True).result
     assert res["verdict"] == "no_mismatch" and res["discovery"]["found"] is False
     nuisance = tmp_path / "nuisance"
-    write_campaign(nuisance, (), plan=PLAN, seed=32, dt=12.5e-6, time_offset=20e-6)
+    write_campaign(nuisance, (), plan=PLAN, seed=32, dt=12.5e-6)
     _with_nuisances(nuisance, np.random.default_rng(5))
     res = diagnose(nuisance, quick=True, progress=False, discover=True).result
     assert not any(e.get("discovered") for e in res["explanation"] + res.get("partial_explanation", []))

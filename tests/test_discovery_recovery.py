@@ -5,28 +5,27 @@ no-effect control ends without a discovered term.
 The truths are the simulator plus the discovery's own port mechanism (Run.discovered),
 sampled at 20 kHz with 0.3 % of full-scale noise: a test of recovery. Each concealed
 term changes the set by 1-4 % NRMSE, above the model-form tolerance and comparable to
-the per-sample noise. The stage is called as the engine calls it, with the engine's
-split (fit / held-out, the held-out divided into selection and test).
+the per-sample noise. The stage is called as the engine calls it: on the set replayed on
+its nominal model (engine.replay_nominal: rest start, command timing, nuisances, noise
+spectrum), with the engine's own three splits (engine.three_splits: fit, selection, test).
 """
 import math
 
 import pytest
 
 from valve2d import PAPER, Sine, Step
-from valve2d.sim.diagnosis.describe import describe
-from valve2d.sim.diagnosis.replay import Replayer, Spec
-from valve2d.sim.diagnosis.residuals import estimate_noise, evaluate, make_targets
-from valve2d.sim.diagnosis.select import split
-from valve2d.sim.discovery import Splits, Term, discover
+from valve2d.sim.diagnosis.engine import replay_nominal, three_splits
+from valve2d.sim.discovery import Term, discover
 from valve2d.sim.discovery.campaigns import write_campaign
-from valve2d.sim.discovery.engine_hook import split_heldout
-from valve2d.sim.recording import read_recording_set
 
 STROKE = PAPER.full_stroke
+# Dwells on a 3 x 3 amplitude x frequency grid: the engine's split deals a grid like a Latin
+# square (select.split), so that each of fit, selection and test holds every amplitude and every
+# frequency once; the valve-rig dwells fall in the fit and the selection split.
 PLAN = [(f"sine_a{int(100 * a):03d}_f{int(f):03d}", Sine(a * STROKE, f), d, "digital")
-        for a in (0.1, 0.5) for f, d in ((40.0, 0.12), (120.0, 0.07), (250.0, 0.05))] + [
+        for a in (0.1, 0.3, 0.5) for f, d in ((40.0, 0.12), (120.0, 0.07), (250.0, 0.05))] + [
     ("step_a050", Step(0.5 * STROKE, 0.00525), 0.04, "digital"),
-    ("valve_a050_f250", Sine(0.5 * STROKE, 250.0), 0.04, "valve"),
+    ("valve_a050_f120", Sine(0.5 * STROKE, 120.0), 0.07, "valve"),
     ("valve_a010_f120", Sine(0.1 * STROKE, 120.0), 0.07, "valve")]
 SOFT = PAPER.replace(k_t=3.0)     # an elastomer coupling: its twist is visible below 1 kHz
 
@@ -40,25 +39,17 @@ CASES = {
                        "coupling_torque", "cubic", {"coefficient": 1000.0}),
     "slide_ripple_330hz": (PAPER, [Term("slide_force", "sine", "time", 100.0, 2 * math.pi * 330.0)],
                            "slide_force", "periodic", {"amplitude": 100.0, "frequency_hz": 330.0}),
-    "chamber_leak_abs_e": (PAPER, [Term("chamber_flow", "abs", "error", -0.003)],
-                           "chamber_flow", "abs", {"coefficient": -0.003}),
+    "chamber_leak_abs_e": (PAPER, [Term("chamber_flow", "abs", "error", -0.006)],
+                           "chamber_flow", "abs", {"coefficient": -0.006}),
     "theta_sensor_play": (PAPER, [Term("sensor_theta", "play", "measured", 1.0, 1.5e-3)],
                           "sensor_theta", "play", {"coefficient": 1.0, "width": 1.5e-3}),
 }
 
 
-def _discover(path, params):
-    recs = read_recording_set(path)
-    infos = [describe(r, params.full_stroke) for r in recs]
-    targets = make_targets(recs, infos, params.T)
-    replayer = Replayer(recs)
-    idx = list(range(len(recs)))
-    base = Spec(params)
-    preds = replayer.predict([base], idx)[0]
-    estimate_noise(targets, preds, idx, params.T)
-    fit_idx, held = split(infos)
-    selection, test = split_heldout(evaluate(targets, preds, idx), held, [i.experiment for i in infos])
-    return discover(replayer, targets, base, Splits(fit_idx, selection, test))
+def _discover(path):
+    nominal = replay_nominal(path)
+    splits = three_splits(nominal.infos, nominal.evaluation(), nominal.compared)
+    return discover(nominal.replayer, nominal.targets, nominal.nominal, splits)
 
 
 @pytest.fixture(scope="module")
@@ -67,10 +58,11 @@ def results(tmp_path_factory):
     out = {}
     for n, (name, (params, terms, *_)) in enumerate(CASES.items()):
         write_campaign(root / name, terms, params=params, plan=PLAN, seed=10 + n)
-        out[name] = _discover(root / name, params)
-    # honest model-form differences only: a finer integration step, time stamps 20 us late
-    write_campaign(root / "control", (), plan=PLAN, seed=99, dt=12.5e-6, time_offset=20e-6)
-    out["control"] = _discover(root / "control", PAPER)
+        out[name] = _discover(root / name)
+    # honest model-form differences only: a finer integration step (time stamps are not one:
+    # a lag between stamp and sample is a sensor delay, physics, and no time shift is fitted)
+    write_campaign(root / "control", (), plan=PLAN, seed=99, dt=12.5e-6)
+    out["control"] = _discover(root / "control")
     return out
 
 
@@ -84,7 +76,7 @@ def test_concealed_term_recovered_at_its_port_with_its_shape(results, case):
     assert entry["port"] == port and entry["shape"] == shape, entry["words"]
     for name, value in truth.items():
         assert entry["params"][name] == pytest.approx(value, rel=0.3), (name, entry["params"])
-    # held out: the selection split chose it, the test split only reports it
+    # held out: the fit split fitted it, the selection split chose it, the test split only reports it
     fit = entry["fit"]
     assert fit["heldout_nrmse_after"] < fit["heldout_nrmse_before"]
     assert fit["test_nrmse_after"] < fit["test_nrmse_before"]

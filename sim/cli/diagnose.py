@@ -4,8 +4,10 @@
 
 Writes the Markdown report (figures beside it, default diagnosis.md) and, with
 --json, the machine-readable result of docs/recordings.md; prints the verdict
-with every fitted value in its unit. Every output path is checked before the
-analysis starts.
+with every fitted value in its unit. When the discovery stage finds a model
+(docs/physics.md 12) it is written beside the report as OUT_discovered.json,
+the file `valve2d simulate --discovered` replays. Every output path is checked
+before the analysis starts; the outputs are renamed into place together.
 """
 from __future__ import annotations
 
@@ -25,8 +27,9 @@ examples:
 
 DIR holds one test campaign on one valve: *.csv recordings (t [s], u [rad], theta [rad],
 x [m]) with optional *.json sidecars (docs/recordings.md). The verdict is no_mismatch,
-explained (effects of `valve2d effects` or recalibrated parameters, with 95 % intervals)
-or unexplained (with where the residual lives).
+explained (effects of `valve2d effects`, recalibrated parameters or terms discovered outside
+the vocabulary and labelled so, with 95 % intervals; "partial" when structure remains),
+unexplained (with where the residual lives and what it looks like) or not_testable.
 """
 
 
@@ -60,41 +63,35 @@ def unit_of(name: str, effect: str | None = None) -> str:
     return _RANGES.get(name, (None, None, ""))[2]
 
 
-def _value(v: float, unit: str) -> str:
-    return f"{v:.4g} {unit}".rstrip()
+def _value(v, unit: str) -> str:
+    return "-" if v is None else f"{v:.4g} {unit}".rstrip()
 
 
 def verdict_line(res: dict) -> str:
-    """The one-line verdict: effects with values and 95 % intervals, recalibrations, units given."""
+    """The one-line verdict: effects with values and 95 % intervals, recalibrations, units
+    given; discovered terms in words; an explicitly partial explanation says so; a set that
+    cannot be tested says why."""
     line = f"verdict: {res['verdict']}"
+    if res["verdict"] == "not_testable":
+        return line + (f" ({res['verdict_note']})" if res.get("verdict_note") else "")
     for e in res.get("explanation", []):
         if e.get("discovered"):
             line += f"; discovered at the {e['port']} port: {e['words']}"
             continue
         name = e["effect"]
-        known = not e.get("discovered", False)
         parts = []
         for k, v in e["params"].items():
-            unit = unit_of(k, name) if known else ""
+            unit = unit_of(k, name)
             lo, hi = e.get("interval95", {}).get(k, (None, None))
-            ci = f" (95 %: {lo:.4g} to {hi:.4g}{(' ' + unit) if unit else ''})" if lo is not None else ""
+            ci = (f" (95 %: {_value(lo, '')} to {_value(hi, '')}{(' ' + unit) if unit else ''})"
+                  if lo is not None or hi is not None else "")
             parts.append(f"{k} = {_value(v, unit)}{ci}")
         line += "; " + name + (" " + ", ".join(parts) if parts else "")
     for k, v in res.get("recalibrated", {}).items():
         line += f"; recalibrate {k} = {_value(v, unit_of(k))}"
+    if res["verdict"] == "explained" and res.get("remaining"):
+        line += f"; partial: {len(res['remaining'])} structure(s) remain"
     return line
-
-
-def _as_dict(result) -> dict:
-    """The docs/recordings.md result as a dict (a dict, or an object with to_json())."""
-    if isinstance(result, dict):
-        return result
-    data = result.to_json()
-    if isinstance(data, str):
-        import json
-
-        data = json.loads(data)
-    return data
 
 
 def _check_outputs(args) -> None:
@@ -111,17 +108,13 @@ def run(args) -> int:
         raise Valve2dError(f"--seed {args.seed} must be a non-negative integer")
     _check_outputs(args)
     from ..diagnosis import diagnose
-    from ..diagnosis.report import write_json, write_report
+    from ..diagnosis.report import write_report
 
     outcome = diagnose(args.directory, params_file=args.params, seed=args.seed, quick=args.quick,
                        progress=progress_enabled(args), discover=True if args.discover else None)
-    # the report shows discovered entries in their own section; the discovered model is written beside it
-    from ..discovery.cli_hook import write_discovery
-
-    written = write_discovery(outcome, Path(args.report), args.directory, write_report)
-    if args.json:
-        written.append(write_json(outcome.result, Path(args.json)))
-    res = _as_dict(outcome.result)
+    # the report, its figures, the discovered model beside it and the JSON: all or nothing
+    written = write_report(outcome, Path(args.report), args.directory, json_path=args.json)
+    res = outcome.result
     print(verdict_line(res))
     t = res["timing"]
     print(f"{t['rollouts']} rollouts in {t['wall_s']:.1f} s; wrote {', '.join(str(w) for w in written)}",

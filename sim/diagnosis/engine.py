@@ -31,13 +31,14 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..errors import Valve2dError
 from ..model import DEFAULT_TIMESTEP_S
 from ..parameters import load_parameter_file
+from ..progress import Progress
 from ..recording import effects_of, read_recording_set
 from .describe import describe
 from .discriminate import candidate_plan, discriminate
@@ -45,16 +46,16 @@ from .fit import Context, evaluate_values, fit, step_error
 from .hypotheses import vocabulary
 from .localize import block_features, high_band_located, located
 from .noise import MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE, Z_SIGNIFICANT
-from .progress import Progress
 from .replay import SCREEN_TIMESTEP_S, Replayer, Spec, split_effects
 from .residuals import SIGNALS, estimate_noise, evaluate, make_targets
 from .result import Diagnosis, Explanation, FitFigures, RecordingSummary, Rejected, SplitNames, rounded
-from .select import EQUIVALENT_SHARE, MAX_EFFECTS, MIN_SHARE, PENALTY_PER_PARAMETER, run_stage, split
+from .select import EQUIVALENT_SHARE, MAX_EFFECTS, MIN_SHARE, PENALTY_PER_PARAMETER, Splits, run_stage, split
 from .signatures import MIN_SHARE as SIGNATURE_MIN_SHARE
 from .signatures import signatures
-from .structure import STRUCTURE_Z, Structure, remaining, residual_blocks
+from .structure import STRUCTURE_Z, model_structure
 
-__all__ = ["PARTIAL_SHARE", "Outcome", "diagnose", "mismatch_findings"]
+__all__ = ["PARTIAL_SHARE", "Outcome", "NominalReplay", "diagnose", "mismatch_findings", "replay_nominal",
+           "three_splits"]
 
 PARTIAL_SHARE = 0.5     # of the selection split's excess score, for an explicitly partial explanation
 
@@ -120,33 +121,6 @@ def mismatch_findings(ev, targets) -> list[dict]:
     return out
 
 
-def _structure_of(targets, ev, preds, indices) -> list:
-    """structure.remaining of an evaluation, plus, for a block whose whole residual exceeds
-    noise and tolerance but that no component singles out, an `excess` entry: a finding
-    is never left without its place in `remaining`."""
-    found = remaining(residual_blocks(targets, ev, preds, indices))
-    named = {(s.signal, r) for s in found for r in s.recordings}
-    extra = {}
-    for (i, sig), b in ev.blocks.items():
-        name = targets[i].info.name
-        if b.excess.exceeds(RECORDING_TOLERANCE) and (sig, name) not in named:
-            extra.setdefault(sig, []).append((targets[i], b))
-    for sig, items in extra.items():
-        ref = math.sqrt(sum(b.excess.reference_ms for _, b in items))
-        size = math.sqrt(sum(max(b.excess.mean_square - b.excess.noise_mean_square, 0.0) for _, b in items)) / ref
-        noise = math.sqrt(sum(b.excess.noise_mean_square for _, b in items)) / ref
-        labels = sorted({tg.info.label for tg, _ in items})
-        found.append(Structure(sig, "excess", tuple(sorted(tg.info.name for tg, _ in items)), tuple(labels),
-                               (0.0, items[0][0].band.cutoff_hz),
-                               f"{sig}: residual above noise and tolerance over the whole of {', '.join(labels)}, "
-                               f"spread over the band (no single harmonic, band or stretch of time stands out)",
-                               size, noise, max(b.excess.z for _, b in items),
-                               tuple({"recording": tg.info.name, "size_nrmse": rounded(b.excess.excess_nrmse),
-                                      "noise_nrmse": rounded(b.excess.noise_nrmse), "z": rounded(b.excess.z, 3)}
-                                     for tg, b in items)))
-    return found
-
-
 def _nrmse_dict(ev):
     return {k: rounded(v) for k, v in ev.nrmse().items()}
 
@@ -167,28 +141,31 @@ def _raw_nrmse(targets, preds, indices):
     return out
 
 
-def _sub(ev, indices):
-    """The part of an evaluation on some recordings (same shift)."""
-    from .residuals import Evaluation
+@dataclass
+class NominalReplay:
+    """A recording set replayed on its nominal model, with its nuisances and noise
+    estimated (steps 1-2 of the module docstring): what every later step compares with."""
 
-    keep = set(indices)
-    return Evaluation(ev.shift, {k: b for k, b in ev.blocks.items() if k[0] in keep},
-                      hf={k: b for k, b in ev.hf.items() if k[0] in keep})
+    recordings: list
+    infos: list
+    targets: list
+    replayer: Replayer
+    nominal: Spec
+    params_from: str
+    ambiguous: dict          # recording -> its ambiguous command jumps (replay.RecordedCommand)
+    preds: list              # the nominal model's prediction per recording
+    compared: list           # recordings with at least one signal that is not mostly nuisance
+
+    def evaluation(self):
+        """The nominal model against the compared recordings."""
+        return evaluate(self.targets, [self.preds[i] for i in self.compared], self.compared)
 
 
-def diagnose(directory, *, params_file=None, seed: int = 0, quick: bool = False, progress: bool = True,
-             only: tuple | None = None) -> Outcome:
-    """Diagnose the recording set in `directory` (see the module docstring).
-
-    `only` restricts the vocabulary to the given hypothesis keys (tests, studies)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return _diagnose(directory, params_file, seed, quick, progress, only)
-
-
-def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
-    clock = time.perf_counter()
-    timing = {}
+def replay_nominal(directory, *, params_file=None, bar: Progress | None = None) -> NominalReplay:
+    """Read the set in `directory` (the sidecars', or `params_file`'s, nominal valve), replay
+    every recording on the nominal model started at rest at its initial command (the command
+    timing of ambiguous jumps decided on it), and estimate nuisances and noise."""
+    bar = bar or Progress(False)
     recs = read_recording_set(directory)
     params = recs[0].params
     source = "sidecars"
@@ -202,12 +179,8 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
     infos = [describe(r, params.full_stroke) for r in recs]
     targets = make_targets(recs, infos, params.T)
     n = len(recs)
-    hyps = vocabulary(params, quick, only)
-    bar = Progress(show)
     replayer = Replayer(recs)
-    ctx = Context(replayer, targets)
     all_idx = list(range(n))
-
     ambiguous = {i: replayer.set_jumps(i, infos[i].jumps) for i in all_idx}
     n_amb = sum(1 for v in ambiguous.values() if v)
     replayer.progress = bar.phase("replaying the nominal model", n + 2 * n_amb)
@@ -220,8 +193,46 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
             raise Valve2dError(f"{recs[i].path}: the nominal model cannot be simulated on this recording "
                                f"(numerically unstable with these parameters)")
     estimate_noise(targets, preds_all, all_idx, params.T)
-    timing["nominal_s"] = round(time.perf_counter() - clock, 2)
     compared = [i for i in all_idx if targets[i].signals]
+    return NominalReplay(recs, infos, targets, replayer, nominal, source, ambiguous, preds_all, compared)
+
+
+def three_splits(infos, ev_nom, compared) -> Splits:
+    """The fit / selection / test split of the compared recordings (select.split), as
+    recording indices; each part sees the mismatch (dealt by the nominal model's cost)."""
+    severity = [max((b.cost for (j, _), b in ev_nom.blocks.items() if j == i), default=0.0) for i in compared]
+    sp = split([infos[i] for i in compared], severity)
+    return Splits(*(tuple(compared[k] for k in part) for part in (sp.fit, sp.selection, sp.test)))
+
+
+def diagnose(directory, *, params_file=None, seed: int = 0, quick: bool = False, progress: bool = True,
+             only: tuple | None = None, discover: bool | None = None) -> Outcome:
+    """Diagnose the recording set in `directory` (see the module docstring).
+
+    `only` restricts the vocabulary to the given hypothesis keys (tests, studies).
+    `discover` (docs/physics.md 12): None runs the discovery stage when the vocabulary
+    leaves a structured residual (a non-empty `remaining`, or an unexplained mismatch),
+    True also when the vocabulary explains the set, False never."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _diagnose(directory, params_file, seed, quick, progress, only, discover)
+
+
+def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outcome:
+    clock = time.perf_counter()
+    timing = {}
+    bar = Progress(show)
+    nom = replay_nominal(directory, params_file=params_file, bar=bar)
+    recs, infos, targets, replayer, nominal = nom.recordings, nom.infos, nom.targets, nom.replayer, nom.nominal
+    params, source, mode, ambiguous, preds_all = nominal.params, nom.params_from, nominal.mode, nom.ambiguous, \
+        nom.preds
+    n = len(recs)
+    n_amb = sum(1 for v in ambiguous.values() if v)
+    hyps = vocabulary(params, quick, only)
+    ctx = Context(replayer, targets)
+    all_idx = list(range(n))
+    timing["nominal_s"] = round(time.perf_counter() - clock, 2)
+    compared = nom.compared
     not_compared = {}
     for tg in targets:
         for sig in tg.measured:
@@ -237,13 +248,15 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
         diag.verdict_note = ("no recording can be compared with the model: every signal is mostly nuisance "
                              "(see not_compared); nothing was fitted")
         diag.limitations = limitations
+        if discover:
+            diag.discovery = {"found": False, "note": "nothing can be compared: nothing to discover"}
         bar.close()
         return _finish(diag, clock, timing, replayer, quick, recs, infos, targets, nominal, compared, None)
 
     preds = [preds_all[i] for i in compared]
-    ev_nom = evaluate(targets, preds, compared)
+    ev_nom = nom.evaluation()
     findings = mismatch_findings(ev_nom, targets)
-    structure_nom = _structure_of(targets, ev_nom, preds, compared)
+    structure_nom = model_structure(targets, ev_nom, preds, compared)
     features = block_features(targets, ev_nom, preds, indices=compared, params=params)
     flagged = {f["signal"] for f in findings if not f.get("band")} | {s.signal for s in structure_nom}
     loc, overview = located([f for f in features if f.significant and f.signal in flagged]) if flagged else ([], {})
@@ -260,15 +273,16 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
         diag.verdict_note = ("the nominal model agrees with every compared recording within noise, nuisances and "
                              "the model-form tolerance, and leaves no structure in the residual")
         diag.limitations = limitations
+        if discover:
+            diag.discovery = {"found": False, "note": "no mismatch: the nominal model agrees with every recording "
+                                                      "within noise and tolerance and leaves no structure, so there "
+                                                      "is nothing to discover"}
         bar.close()
         return _finish(diag, clock, timing, replayer, quick, recs, infos, targets, nominal, compared, outcome)
 
     # ------------------------------------------------------------------ naming it
-    severity = [max((b.cost for (j, _), b in ev_nom.blocks.items() if j == i), default=0.0) for i in compared]
-    sp = split([infos[i] for i in compared], severity)
-    fit_idx = [compared[k] for k in sp.fit]
-    sel_idx = [compared[k] for k in sp.selection]
-    test_idx = [compared[k] for k in sp.test]
+    splits = three_splits(infos, ev_nom, compared)
+    fit_idx, sel_idx, test_idx = list(splits.fit), list(splits.selection), list(splits.test)
     judge_idx = sel_idx or fit_idx
     held_idx = sorted(sel_idx + test_idx)
     notes = []
@@ -319,7 +333,7 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
             replayer.resolve_jumps(best.fit.spec, dt)
         stage_preds = replayer.predict([best.fit.spec], compared, dt)[0]
         stage_all = evaluate(targets, stage_preds, compared)
-        stage_structure = _structure_of(targets, stage_all, stage_preds, compared)
+        stage_structure = model_structure(targets, stage_all, stage_preds, compared)
         chosen.append((best, {"alternatives": alts, "before_all": before_all, "after_all": stage_all,
                               "after_preds": stage_preds,
                               "before_features": before_features, "before_judge": before_judge, "stage": stage}))
@@ -360,21 +374,31 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
                 final, final_preds = last.fit.spec, chosen[-1][1]["after_preds"]
             else:
                 final_eval = evaluate(targets, final_preds, compared)
-                final_structure = _structure_of(targets, final_eval, final_preds, compared)
+                final_structure = model_structure(targets, final_eval, final_preds, compared)
                 chosen[-1][1]["after_all"] = final_eval
     outcome.final, outcome.final_preds, outcome.final_eval = final, final_preds, final_eval
     diag.command_timing = _command_timing(recs, replayer, ambiguous, all_idx)
     outcome.candidates = candidates
 
     # ------------------------------------------------------------------ verdict
-    test_before = _sub(ev_nom, test_idx) if test_idx else None
-    test_after = _sub(final_eval, test_idx) if test_idx else None
+    test_before = ev_nom.subset(test_idx) if test_idx else None
+    test_after = final_eval.subset(test_idx) if test_idx else None
     _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, structure_nom, targets,
              test_before, test_after, held_idx, test_idx, final_fit, bool(sel_idx))
     diag.scores = {"nominal_fit": rounded(nom_fit.score), "nominal_selection": rounded(nom_judge.score)}
     if test_before is not None:
         diag.scores["nominal_test"] = rounded(test_before.score)
         diag.scores["final_test"] = rounded(test_after.score)
+
+    # ------------------------------------------------------------------ beyond the vocabulary
+    if discover or (discover is None and (diag.remaining or diag.verdict == "unexplained")):
+        t_dis = time.perf_counter()
+        found = _discovery(diag, ctx, splits, nominal, chosen, hyps, ev_nom, nom_judge, quick, bar)
+        if found is not None:
+            outcome.final, outcome.final_preds, outcome.final_eval = found
+            if test_idx:
+                diag.scores["final_test"] = rounded(found[2].subset(test_idx).score)
+        timing["discovery_s"] = round(time.perf_counter() - t_dis, 2)
     t_disc = time.perf_counter()
     fs = float(np.median([inf.sample_rate_hz for inf in infos]))
     sig_med = {sig: float(np.median([tg.noise[sig].sigma_per_sample for tg in targets if sig in tg.noise]))
@@ -405,6 +429,108 @@ def _diagnose(directory, params_file, seed, quick, show, only) -> Outcome:
     bar.close()
     return _finish(diag, clock, timing, replayer, quick, recs, infos, targets, nominal, compared, outcome,
                    splits=(fit_idx, sel_idx, test_idx))
+
+
+def _vocabulary_parameters(chosen) -> int:
+    return len(chosen[-1][0].fit.hypotheses) if chosen else 0
+
+
+def _discovery(diag, ctx, splits, nominal, chosen, hyps, ev_nom, nom_judge, quick, bar):
+    """The discovery stage (docs/physics.md 12, sim/discovery) after the vocabulary's verdict.
+
+    It runs on the nominal model and, when the vocabulary chose effects and the nominal
+    run leaves structure (or finds nothing), on the vocabulary's model as fitted on the fit
+    split (the selection split took no part in it); the better by its selection score plus
+    PENALTY_PER_PARAMETER per fitted parameter (the vocabulary's included) is kept, and an
+    accepted vocabulary explanation competes with it by the same figure. A discovered model
+    is claimed (`explained`, its entries labelled discovered) only by the engine's own
+    rule: accepted on the selection split by the chi-square rule of the vocabulary
+    (select.acceptance), better than the nominal and the base model on the test split,
+    and then either leaving no structure (structure.model_structure) and no mismatch
+    finding, or, explicitly partial (`remaining` listed), removing PARTIAL_SHARE of the
+    selection split's excess. Otherwise the verdict stays the vocabulary's and the
+    discovered model is listed as a candidate (`discovery.candidate`). Returns the claimed
+    model's (spec, predictions on the compared recordings, evaluation), or None."""
+    from ..discovery import Budget, discover
+
+    rejected = {r.hypothesis: r.why for r in diag.rejected}
+    budget = Budget(refits=3, nfev=8) if quick else Budget()
+    n_voc = _vocabulary_parameters(chosen)
+
+    def run(base, n_effects):
+        return discover(ctx.replayer, ctx.targets, base, splits, vocabulary=hyps, rejected=rejected, budget=budget,
+                        progress=bar, min_share=MIN_SHARE[min(n_effects, len(MIN_SHARE) - 1)])
+
+    def penalised(disc, n_base):
+        return disc.chosen.selection_score + PENALTY_PER_PARAMETER * (n_base + disc.chosen.n_params) \
+            if disc.found else math.inf
+
+    runs = [(run(nominal, 0), 0)]
+    if chosen and (not runs[0][0].found or runs[0][0].remaining):
+        runs.append((run(chosen[-1][0].fit.spec, len(chosen)), n_voc))
+    disc, n_base = min(runs, key=lambda rn: penalised(*rn))
+    on_vocabulary = n_base > 0
+    summary = disc.summary()
+    summary["cpu_s"] = round(sum(rn.cpu_s for rn, _ in runs), 2)
+    summary["rollouts"] = sum(rn.rollouts for rn, _ in runs)
+    summary["base"] = ("the vocabulary stage's model as fitted on the fit split (" + chosen[-1][0].key + ")"
+                       if on_vocabulary else "the nominal model")
+    if len(runs) > 1:
+        summary["bases_tried"] = [{"base": "vocabulary model" if n else "nominal", "found": rn.found,
+                                   "penalised_selection_score": rounded(penalised(rn, n))} for rn, n in runs]
+    diag.discovery = summary
+    if not disc.found:
+        return None
+    entries = disc.discovered()
+    if on_vocabulary:
+        entries = [replace(e, notes=e.notes + (f"found on top of the vocabulary's {chosen[-1][0].key}",))
+                   for e in entries]
+    listed = [e.to_json() for e in entries]
+    own = penalised(disc, n_base)
+    if diag.verdict == "explained" and chosen:
+        vocabulary_score = chosen[-1][0].heldout_score + PENALTY_PER_PARAMETER * n_voc
+        if vocabulary_score <= own:
+            summary["candidate"] = listed
+            summary["note"] = (f"a discovered model is not better than the vocabulary's accepted explanation "
+                               f"(selection score with {PENALTY_PER_PARAMETER} per parameter {own:.3g} vs "
+                               f"{vocabulary_score:.3g}): listed as a candidate, not claimed")
+            return None
+    fin, base_ev = disc.evaluations["final"], disc.evaluations["base"]
+    findings = mismatch_findings(fin["all"], ctx.targets)
+    structure = list(disc.remaining)
+    if splits.test:
+        t_nom, t_base, t_fin = ev_nom.subset(splits.test).score, base_ev["test"].score, fin["test"].score
+        test_ok = t_fin < min(t_nom, t_base)
+        test_words = f"; test split (no part in any choice) score {t_nom:.3g} -> {t_fin:.3g}"
+    else:
+        test_ok, test_words = True, "; no test split"
+    removed = 1.0 - max(fin["selection"].score - 1.0, 0.0) / max(nom_judge.score - 1.0, 1e-12)
+    if test_ok and not structure and not findings:
+        note = ("with terms discovered outside the vocabulary (labelled discovered) the model leaves no structure "
+                "the noise does not explain" + test_words)
+    elif test_ok and removed >= PARTIAL_SHARE:
+        note = (f"partial: with terms discovered outside the vocabulary (labelled discovered) the model removes "
+                f"{100 * removed:.0f} % of the selection split's excess, but {len(structure) or len(findings)} "
+                f"structure(s) remain that noise does not explain (see remaining)" + test_words)
+    else:
+        why = ("it does not improve the test split, which took no part in choosing it" if not test_ok else
+               f"it removes only {100 * removed:.0f} % of the selection split's excess")
+        summary["candidate"] = listed
+        summary["note"] = f"a discovered model passes the selection split, but {why}: listed as a candidate, not claimed"
+        if diag.verdict == "unexplained":
+            diag.verdict_note += "; " + summary["note"]
+        return None
+    vocabulary = []
+    if on_vocabulary:
+        vocabulary = [e for e in (diag.explanation or diag.partial_explanation) if e.kind != "discovered"]
+    elif diag.explanation or diag.partial_explanation:
+        summary["replaces"] = {"explanation": [e.to_json() for e in diag.explanation or diag.partial_explanation],
+                               "why": f"selection score with {PENALTY_PER_PARAMETER} per parameter {own:.3g} "
+                                      f"(discovered) vs the vocabulary's"}
+    diag.verdict, diag.verdict_note = "explained", note
+    diag.explanation, diag.partial_explanation = vocabulary + entries, []
+    diag.remaining = structure
+    return disc.spec, disc.final_preds, fin["all"]
 
 
 def _command_timing(recs, replayer, ambiguous, indices) -> dict:
@@ -613,8 +739,6 @@ def _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, s
     for k, s in enumerate(remaining_list):
         extra = _cannot_produce(s, keys)
         if extra:
-            from dataclasses import replace
-
             remaining_list[k] = replace(s, signature=s.signature + extra)
     if not final_structure and not final_findings and test_ok:
         verdict = "explained"
@@ -639,10 +763,10 @@ def _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, s
         own = {new.key} | {c.key for c in new.companions}
         params, interval, ident, stat = _entry_params(reported, own)
         before_all, after_all = info["before_all"], info["after_all"]
-        held_b = _combined(_sub(before_all, held_idx)) if held_idx else None
-        held_a = _combined(_sub(after_all, held_idx)) if held_idx else None
-        test_b = _combined(_sub(before_all, test_idx)) if test_idx else None
-        test_a = _combined(_sub(after_all, test_idx)) if test_idx else None
+        held_b = _combined(before_all.subset(held_idx)) if held_idx else None
+        held_a = _combined(after_all.subset(held_idx)) if held_idx else None
+        test_b = _combined(before_all.subset(test_idx)) if test_idx else None
+        test_a = _combined(after_all.subset(test_idx)) if test_idx else None
         figures = FitFigures(before_all.combined_nrmse(), after_all.combined_nrmse(), held_b, held_a, test_b, test_a,
                              before_all.nrmse(), after_all.nrmse(), best.heldout_base, best.heldout_score)
         alts = tuple({"hypothesis": a.key,

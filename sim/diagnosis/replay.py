@@ -89,6 +89,37 @@ class Spec:
         """Physics and sensor effects, as the vocabulary names them."""
         return tuple(self.effects) + tuple(self.sensor)
 
+    # What a model beyond the vocabulary may change in a replay. The Replayer asks a spec
+    # only these four things; sim/discovery's DiscoverySpec (terms outside the vocabulary,
+    # docs/physics.md 12) overrides them, and physics_key, so that one Replayer, its cache
+    # and its counts serve every model of a diagnosis.
+    def input_key(self, rec) -> tuple | None:
+        """What of this spec changes the replayed input of recording `rec` (part of every
+        cache key): on the valve rig the input is the recorded theta seen through the
+        theta sensor."""
+        if rec.experiment != "valve":
+            return None
+        s = self.sensor_of("theta")
+        return (s["tau"], s["k"])
+
+    def imposed_rotation(self, i: int, t: np.ndarray, theta_rec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(times, values) of the rotation the valve rig imposed on recording i, from its
+        recorded theta undone through this spec's theta sensor:
+        theta_true(t - tau) = theta_rec(t) / k."""
+        s = self.sensor_of("theta")
+        return t - s["tau"], np.asarray(theta_rec, dtype=float) / s["k"]
+
+    def run_of(self, i: int, run: Run) -> Run:
+        """The run that replays recording i under this spec (the vocabulary's run as it is)."""
+        del i
+        return run
+
+    def measured(self, i: int, experiment: str, pred: Prediction) -> Prediction:
+        """What the sensors report of recording i beyond the vocabulary's sensor model
+        (nothing more: `pred` as it is)."""
+        del i, experiment
+        return pred
+
 
 def _prefix(name: str) -> str:
     return {"sensor_delay": "tau", "sensor_gain": "k", "sensor_lowpass": "f"}[name]
@@ -301,25 +332,18 @@ class Replayer:
     jumps: dict = field(default_factory=dict)        # recording -> (ambiguous jump indices, early flags)
     _cache: OrderedDict = field(default_factory=OrderedDict)
 
-    def _input_key(self, rec, spec: Spec):
-        if rec.experiment != "valve":
-            return None
-        s = spec.sensor_of("theta")
-        return (s["tau"], s["k"])
-
     def run_for(self, i: int, spec: Spec, dt: float) -> tuple[Run, float]:
         """The rest-started run that replays recording i under `spec`, and its lead time."""
         rec = self.recordings[i]
         t = rec.t - rec.t[0]
-        key = (i, self._input_key(rec, spec), self._key_jumps(i))
+        key = (i, spec.input_key(rec), self._key_jumps(i))
         command = self._commands.get(key)       # one object per input: it remembers its grids
         if command is None:
             if rec.experiment == "valve":
                 # the imposed rotation, as the theta sensor saw it undone; a jump of it happened
                 # somewhere in its sample interval: at the middle, to half a sample
-                s = spec.sensor_of("theta")
-                command = RecordedCommand(t - s["tau"], np.asarray(rec.theta, dtype=float) / s["k"],
-                                          self._jump_index.get(i, ()), midpoint=True)
+                t_in, theta_in = spec.imposed_rotation(i, t, rec.theta)
+                command = RecordedCommand(t_in, theta_in, self._jump_index.get(i, ()), midpoint=True)
             else:
                 idx, early = self.jumps.get(i, ((), ()))
                 all_jumps = self._jump_index.get(i, ())
@@ -330,7 +354,7 @@ class Replayer:
             self._commands[key] = command
         duration = math.ceil((t[-1] + 2 * dt) / _DURATION_QUANTUM_S) * _DURATION_QUANTUM_S
         run = Run(command, duration, spec.params, spec.effects, rec.experiment, spec.mode, dt, rec.name)
-        return rest_started(run)
+        return rest_started(spec.run_of(i, run))
 
     _jump_index: dict = field(default_factory=dict)   # recording -> every jump's sample index
     _commands: dict = field(default_factory=dict)     # (recording, input key, jump flags) -> RecordedCommand
@@ -398,7 +422,7 @@ class Replayer:
                 except Valve2dError:
                     keys[s, i] = None
                     continue
-                key = (spec.physics_key(), i, dt, self._input_key(self.recordings[i], spec), self._key_jumps(i))
+                key = (spec.physics_key(), i, dt, spec.input_key(self.recordings[i]), self._key_jumps(i))
                 keys[s, i] = key
                 if key not in self._cache and key not in todo:
                     todo[key] = (i, spec, dt)
@@ -412,19 +436,42 @@ class Replayer:
                 trace = self._cache.get(key) if key is not None else None
                 if trace is not None:
                     self._cache.move_to_end(key)
-                row.append(None if trace is None else self._measure(i, spec, trace))
+                row.append(None if trace is None else self.measure(i, spec, trace))
             out.append(row)
         self._trim()
         return out
 
-    def _measure(self, i: int, spec: Spec, tr: Trace) -> Prediction:
+    def measure(self, i: int, spec: Spec, tr: Trace) -> Prediction:
+        """What the rig's sensors report of a replayed recording i under `spec`."""
         rec = self.recordings[i]
         x = measure_signal(tr.t, tr.x_true, spec.sensor_of("x"))
         if rec.experiment == "valve":
             theta = tr.theta_true            # imposed; the recorded theta is the input
         else:
             theta = measure_signal(tr.t, tr.theta_true, spec.sensor_of("theta"))
-        return Prediction(tr.t, theta, x, tr.theta_true, tr.slips, tr.dt)
+        return spec.measured(i, rec.experiment, Prediction(tr.t, theta, x, tr.theta_true, tr.slips, tr.dt))
+
+    def full_results(self, spec: Spec, indices: list[int], dt_target: float = DEFAULT_TIMESTEP_S) -> list:
+        """The simulator's whole results (every state it reports: rotor and field angles,
+        chamber pressure, ...) of recordings `indices` under `spec`, from each recording's
+        first sample; None where the model blew up. Counted like every rollout, not cached
+        (what the discovery's library reads along the base model's trajectories)."""
+        prepared = []
+        for i in indices:
+            fs = 1.0 / float(np.median(np.diff(self.recordings[i].t)))
+            prepared.append(self.run_for(i, spec, timestep(spec, dt_target, fs)))
+        results = self._bisect([run for run, _ in prepared])
+        out = []
+        for (run, lead), res in zip(prepared, results):
+            self.rollouts += 1
+            self.steps += int(round(run.duration / run.dt))
+            if res is None:
+                self.failures += 1
+                out.append(None)
+                continue
+            k0 = int(round(lead / res.dt))
+            out.append(_from_sample(res, k0) if k0 else res)
+        return out
 
     def _simulate(self, todo: OrderedDict) -> None:
         items = list(todo.items())
@@ -455,3 +502,12 @@ class Replayer:
     def _trim(self) -> None:
         while len(self._cache) > _CACHE_ENTRIES:
             self._cache.popitem(last=False)
+
+
+def _from_sample(res, k0: int):
+    """A simulation result from its sample k0 on, time from there (a rest pre-roll cut off)."""
+    n = len(res.t)
+    cut = {f.name: getattr(res, f.name)[k0:] for f in fields(res)
+           if isinstance(getattr(res, f.name), np.ndarray) and len(getattr(res, f.name)) == n}
+    cut["t"] = cut["t"] - res.t[k0]
+    return replace(res, **cut)

@@ -13,17 +13,15 @@ failing run leaves the earlier report, figures and JSON as they were.
 """
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import os
-import secrets
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import Valve2dError
+from .. import io as outputs
+from ..report.plots import pyplot
 from .describe import steady_window
 from .noise import MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE
 from .residuals import SIGNALS, UNITS, predicted_on_grid
@@ -49,61 +47,26 @@ def _fmt(v, unit: str = "") -> str:
 
 # ------------------------------------------------------------------ staged outputs
 class _Staging:
-    """Files written to temporary names in their folders, renamed over their targets
-    together at the end (`commit`), or removed (`discard`) when anything failed."""
+    """Outputs staged one by one (sim/io.py `stage`: a temporary file in the target's
+    folder, written in full), renamed over their targets together at the end (`commit`),
+    or removed (`discard`) when anything failed."""
 
     def __init__(self):
-        self.items: list[tuple[Path, Path]] = []
-
-    def temp(self, path: Path) -> Path:
-        path = Path(path)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise Valve2dError(f"{path}: cannot write ({exc.strerror})") from None
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}{path.suffix}")
-        self.items.append((path, tmp))
-        return tmp
+        self.staged: list = []
 
     def text(self, path: Path, text: str) -> None:
-        tmp = self.temp(path)
-        try:
-            with open(tmp, "w") as fh:
-                fh.write(text)
-                fh.flush()
-                os.fsync(fh.fileno())
-        except OSError as exc:
-            raise Valve2dError(f"{path}: cannot write ({exc.strerror})") from None
+        self.staged.append(outputs.stage(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8")))
 
     def figure(self, fig, path: Path) -> None:
-        tmp = self.temp(path)
-        try:
-            fig.savefig(tmp, format="png", dpi=110)
-        except OSError as exc:
-            raise Valve2dError(f"{path}: cannot write ({exc.strerror})") from None
+        self.staged.append(outputs.stage(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110)))
 
     def commit(self) -> list[Path]:
-        try:
-            for path, tmp in self.items:
-                os.replace(tmp, path)
-        except OSError as exc:
-            self.discard()
-            raise Valve2dError(f"{path}: cannot write ({exc.strerror})") from None
-        return [p for p, _ in self.items]
+        outputs.commit(*self.staged)
+        return [s.path for s in self.staged]
 
     def discard(self) -> None:
-        for _, tmp in self.items:
-            with contextlib.suppress(OSError):
-                tmp.unlink()
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+        for s in self.staged:
+            s.discard()
 
 
 # ------------------------------------------------------------------ figures
@@ -122,7 +85,7 @@ def plot_traces(outcome, stage: _Staging, path: Path) -> bool:
     picks = _worst(outcome)
     if not picks:
         return False
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(2 * len(picks), 2, figsize=(12, 3.2 * len(picks) + 0.5), squeeze=False)
     fitted = outcome.final is not outcome.nominal
     for row, i in enumerate(picks):
@@ -174,7 +137,7 @@ def plot_residual_map(outcome, stage: _Staging, path: Path) -> bool:
     sines, amps, freqs = _sine_grid(outcome)
     if len(sines) < 2:
         return False
-    plt = _plt()
+    plt = pyplot()
     evs = [("nominal", outcome.nominal_eval)]
     if outcome.final is not outcome.nominal:
         evs.append(("fitted", outcome.final_eval))
@@ -235,7 +198,7 @@ def plot_bode(outcome, stage: _Staging, path: Path) -> bool:
     rows = bode_points(outcome)
     if not rows:
         return False
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(4, 2, figsize=(11, 10), sharex=True)
     amps = sorted({round(r[1], 2) for r in rows})
     colors = plt.cm.viridis(np.linspace(0, 0.9, len(amps)))
@@ -288,7 +251,7 @@ def plot_hypotheses(res: dict, stage: _Staging, path: Path) -> bool:
              and isinstance(t.get("selection_score"), (int, float))]
     if not table:
         return False
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 0.35 * len(table) + 1.2))
     names = [f"{t['stage']}: {t['hypothesis']}" for t in table]
     before = [t["selection_score_before"] for t in table]
@@ -309,20 +272,28 @@ def plot_hypotheses(res: dict, stage: _Staging, path: Path) -> bool:
 
 
 # ------------------------------------------------------------------ markdown
-def write_report(outcome, path: Path, directory: str) -> list[Path]:
-    """Write the Markdown report and its figures (all or nothing); returns the files written."""
+def write_report(outcome, path: Path, directory: str, json_path: Path | None = None) -> list[Path]:
+    """Write the Markdown report, its figures, the discovered model beside it
+    (`<report>_discovered.json`, docs/physics.md 12.7: the file `valve2d simulate
+    --discovered` replays) when the discovery stage found one, and, with `json_path`,
+    the docs/recordings.md JSON. All or nothing: every file is staged, and they are
+    renamed over their targets only when all are written. Returns the files written."""
     path = Path(path)
-    stage = _Staging()
+    staging = _Staging()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            files = _render(outcome, path, directory, stage)
-        written = stage.commit()
+            _render(outcome, path, directory, staging)
+        res = outcome.result
+        model = (res.get("discovery") or {}).get("model_file")
+        if model is not None:
+            staging.text(path.with_name(f"{path.stem}_discovered.json"), _json_text(model))
+        if json_path is not None:
+            staging.text(Path(json_path), _json_text(res))
+        return staging.commit()
     except BaseException:
-        stage.discard()
+        staging.discard()
         raise
-    del files
-    return written
 
 
 def _render(outcome, path, directory, stage):
@@ -365,6 +336,8 @@ def _render(outcome, path, directory, stage):
             L.append(f"![residual map]({figs['map'].name})\n")
         L.append("## 3. What is left out\n")
         L += _hypothesis_lines(res)
+    if res.get("discovery"):
+        L += _discovery_lines(res)
     L.append("## Figures\n")
     if "traces" in figs:
         L.append("Most affected recordings, recorded vs nominal"
@@ -501,7 +474,11 @@ def _hypothesis_lines(res):
                  f"{_fmt(t['selection_score_before'])} | {_fmt(t['selection_score'])} | "
                  f"{'yes' if t['accepted'] else 'no'} | {t['why']} |")
     L.append("")
-    entries = [e for e in res.get("explanation", [])] + list(res.get("recalibration", []))
+    entries = [e for e in res.get("explanation", []) if not e.get("discovered")] + list(res.get("recalibration", []))
+    found = [e for e in res.get("explanation", []) if e.get("discovered")]
+    if found:
+        L.append(f"{len(found)} term(s) discovered outside the vocabulary explain" + (" the rest" if entries else "")
+                 + ": section 4 (labelled discovered; not effects of docs/physics.md section 6).\n")
     if entries:
         L.append("### Explanation\n")
         for e in entries:
@@ -528,7 +505,8 @@ def _hypothesis_lines(res):
     if res.get("partial_explanation"):
         L.append("### Partial explanation (not enough to claim)\n")
         for e in res["partial_explanation"]:
-            name = e.get("effect") or f"recalibration of {e.get('parameter')}"
+            name = e.get("effect") or (f"discovered: {e['words']}" if e.get("discovered") else
+                                       f"recalibration of {e.get('parameter')}")
             L.append(f"- {name}: {_params_text(e)}; NRMSE {pct(e['fit']['nrmse_before'])} -> "
                      f"{pct(e['fit']['nrmse_after'])}")
         L.append("")
@@ -565,35 +543,96 @@ def _hypothesis_lines(res):
     return L
 
 
+def _discovery_lines(res):
+    """Section 4: the discovery stage (docs/physics.md 12), from the JSON's `discovery` and
+    the entries labelled discovered (claimed in `explanation`, else `discovery.candidate`)."""
+    d = res["discovery"]
+    L = ["## 4. Beyond the vocabulary: discovered terms\n"]
+    if "ports" not in d:
+        L.append(d.get("note", "") + "\n")
+        return L
+    L.append("Missing physics enters at a port; a port is searched when it can reach the residual "
+             "(docs/physics.md 12.1). Each candidate's sensitivity is one rollout with a small coefficient on it, in "
+             "the diagnosis's own comparison (band-limited, nuisances profiled out, every frequency weighed by the "
+             "noise spectrum); the residual is regressed on them sparsely (STLSQ), the best few candidate models are "
+             "refitted in rollouts on the fit split and judged on the selection split by the vocabulary's rule "
+             "(the chi-square drop per fitted parameter); the chosen model is refitted on fit and selection, and the "
+             "test split only reports.\n")
+    s = d["splits"]
+    L.append(f"Base: {d.get('base', 'the nominal model')}. Fit: {', '.join(s['fit'])}. Selection: "
+             f"{', '.join(s['selection']) or '-'}. Test: {', '.join(s['test']) or '-'}.\n")
+    L.append("| port | reach | score | why |")
+    L.append("|---|---|---|---|")
+    for p in d["ports"]:
+        L.append(f"| {p['port']} | {100 * p['reach']:.0f} % | {p['score']:.2f} | {p['why']} |")
+    L.append("")
+    for ln in d.get("lines", []):
+        L.append(f"- a line at {ln['frequency_hz']:.5g} Hz in {', '.join(ln['recordings'])} "
+                 f"(not a harmonic of their commands, not mains)")
+    L.append(f"\nLibrary: {d['library_size']} candidate terms; {len(d['candidate_models'])} candidate models from "
+             f"the regression; {len(d['judged'])} refitted and judged:\n")
+    if d["judged"]:
+        L.append("| terms | ports | parameters | fit score | selection before | selection after | accepted | why |")
+        L.append("|---|---|---|---|---|---|---|---|")
+        for j in d["judged"]:
+            L.append(f"| {'; '.join(j['terms']) or '-'} | {j['ports']} | {j['parameters']} | {_fmt(j['fit_score'])} | "
+                     f"{_fmt(j['selection_score_before'])} | {_fmt(j['selection_score'])} | "
+                     f"{'yes' if j['accepted'] else 'no'} | {j['why']} |")
+        L.append("")
+    claimed = [e for e in res.get("explanation", []) if e.get("discovered")]
+    entries = claimed or d.get("candidate", [])
+    if not entries:
+        L.append(f"**Nothing discovered**: {d.get('note', '')}\n")
+        return L
+    L.append("### Discovered (outside the vocabulary: not an effect of docs/physics.md section 6)\n"
+             if claimed else f"### Candidate (discovered, not claimed)\n\n{d.get('note', '')}\n")
+    for e in entries:
+        iv = "; ".join(f"{k} 95 % [{_fmt(v[0])}, {_fmt(v[1])}] {e['units'].get(k, '')}".rstrip()
+                       for k, v in e["interval95"].items())
+        L.append(f"**{e['words']}** — port `{e['port']}`, shape `{e['shape']}`, term `{e['term']}`; {iv}")
+        f = e["fit"]
+        L.append(f"\n- NRMSE over the set {pct(f['nrmse_before'])} -> {pct(f['nrmse_after'])}; held out (not "
+                 f"fitted) {pct(f['heldout_nrmse_before'])} -> {pct(f['heldout_nrmse_after'])}; **test split "
+                 f"(no part in any choice) {pct(f['test_nrmse_before'])} -> {pct(f['test_nrmse_after'])}**")
+        L.append(f"- judged: {e['judged']}")
+        L.append(f"- evidence: {e['evidence']}")
+        for n in e.get("notes", []):
+            L.append(f"- note: {n}")
+        for r in e.get("resembles", []):
+            L.append(f"- resembles `{r['effect']}` (correlation {r['correlation']:.2f} of their sensitivities); "
+                     f"the vocabulary stage: {r['why_rejected']}")
+        for a in e.get("equally_good", []):
+            L.append(f"- **equally good**: {'; '.join(a['terms'])} at {', '.join(a['ports'])} (selection score "
+                     f"{_fmt(a['selection_score'])}): {a['note']}")
+        L.append("")
+    if d.get("model_file"):
+        L.append("The discovered model is written beside this report (`*_discovered.json`); "
+                 "`valve2d simulate --discovered FILE` replays it.\n")
+    rem = d.get("remaining", [])
+    L.append("What the discovered model leaves: " + ("no structure the noise does not explain." if not rem else
+                                                      "; ".join(f"{r['signature']} ({pct(r['size_nrmse'])} against "
+                                                                f"noise {pct(r['noise_nrmse'])})" for r in rem))
+             + "\n")
+    return L
+
+
 def _cost_lines(res):
     t = res["timing"]
     return ["## Cost\n",
             f"Wall time {t['wall_s']:.1f} s, {t['rollouts']} rollouts ({t['simulated_steps']:,} integration steps, "
             f"{t['failed_rollouts']} numerically unstable and discarded), "
             f"screening step {1e6 * t['screen_dt_s']:g} us, "
-            f"fit step {1e6 * t['fit_dt_s']:g} us{', quick mode' if t['quick'] else ''}.\n"]
+            f"fit step {1e6 * t['fit_dt_s']:g} us{', quick mode' if t['quick'] else ''}"
+            + (f"; the discovery stage {t['discovery_s']:.1f} s of it, "
+               f"{(res.get('discovery') or {}).get('rollouts', 0)} rollouts" if "discovery_s" in t else "")
+            + ".\n"]
+
+
+def _json_text(data) -> str:
+    return json.dumps(outputs.jsonable(data), indent=2) + "\n"
 
 
 def write_json(result, path: Path) -> Path:
     """Write the docs/recordings.md JSON (a dict, or a Diagnosis) atomically."""
-    path = Path(path)
     data = result.to_json() if hasattr(result, "to_json") else result
-    stage = _Staging()
-    try:
-        stage.text(path, json.dumps(data, indent=2, default=_jsonable) + "\n")
-        stage.commit()
-    except BaseException:
-        stage.discard()
-        raise
-    return path
-
-
-def _jsonable(v):
-    if isinstance(v, (np.floating, np.integer)):
-        return v.item()
-    if isinstance(v, np.bool_):
-        return bool(v)
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    raise TypeError(f"not JSON serialisable: {type(v)}")
-
+    return outputs.write_text(path, _json_text(data))

@@ -182,6 +182,13 @@ class Evaluation:
         total = sum(b.cost for b in self.blocks.values()) + sum(b.cost for b in self.hf.values())
         return float(total / len(self.blocks))
 
+    def subset(self, indices) -> Evaluation:
+        """The part of this evaluation on the recordings `indices` (each block is one
+        recording's: nothing is recomputed)."""
+        keep = set(indices)
+        return Evaluation(self.shift, {k: b for k, b in self.blocks.items() if k[0] in keep}, self.failed,
+                          {k: b for k, b in self.hf.items() if k[0] in keep})
+
     def vector(self, targets: list[Target]) -> np.ndarray:
         """Weighted, decimated residual for least squares (time-domain blocks, then
         high-band blocks): its sum of squares is about n_blocks * score."""

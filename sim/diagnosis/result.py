@@ -8,8 +8,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-__all__ = ["VERDICTS", "rounded", "pct", "FitFigures", "Explanation", "Rejected", "SplitNames", "RecordingSummary",
-           "Diagnosis"]
+__all__ = ["VERDICTS", "rounded", "pct", "FitFigures", "Explanation", "Discovered", "Rejected", "SplitNames",
+           "RecordingSummary", "Diagnosis"]
 
 VERDICTS = ("no_mismatch", "explained", "unexplained", "not_testable")
 
@@ -94,6 +94,52 @@ class Explanation:
 
 
 @dataclass(frozen=True)
+class Discovered:
+    """One term found outside the vocabulary (docs/physics.md 12), labelled discovered
+    everywhere and never named as an effect: `port`, the `shape` a scorer compares,
+    the `term` in the valve's symbols, its kind and variable, the engineer's `words`,
+    its parameters with intervals and units, what it changes (`fit`), the vocabulary
+    effects whose sensitivity it resembles and why they were rejected, equally good
+    alternatives."""
+
+    port: str
+    port_family: str
+    shape: str
+    term: str
+    variable: str
+    term_kind: str                 # terms.KINDS name (JSON "kind")
+    words: str
+    params: dict
+    interval95: dict
+    interval95_statistical: dict
+    identifiable: dict
+    units: dict
+    evidence: str
+    fit: FitFigures
+    judged: str
+    resembles: tuple = ()          # dicts: effect, correlation, why_rejected
+    equally_good: tuple = ()       # dicts: terms, ports, selection score, note
+    notes: tuple = ()
+
+    kind = "discovered"            # beside Explanation.kind: an entry of `explanation` of its own kind
+    discovered = True
+
+    def to_json(self) -> dict:
+        out = {"discovered": True, "label": "discovered", "port": self.port, "port_family": self.port_family,
+               "shape": self.shape, "term": self.term, "variable": self.variable, "kind": self.term_kind,
+               "words": self.words, "params": _rd(self.params),
+               "interval95": {k: [rounded(a), rounded(b)] for k, (a, b) in self.interval95.items()},
+               "interval95_statistical": {k: [rounded(a), rounded(b)]
+                                          for k, (a, b) in self.interval95_statistical.items()},
+               "identifiable": dict(self.identifiable), "units": dict(self.units), "evidence": self.evidence,
+               "fit": self.fit.to_json(), "judged": self.judged, "resembles": [dict(r) for r in self.resembles],
+               "notes": list(self.notes)}
+        if self.equally_good:
+            out["equally_good"] = [dict(e) for e in self.equally_good]
+        return out
+
+
+@dataclass(frozen=True)
 class Rejected:
     hypothesis: str
     kind: str
@@ -153,8 +199,8 @@ class Diagnosis:
     verdict: str
     verdict_note: str = ""
     mismatch: dict = field(default_factory=dict)
-    explanation: list = field(default_factory=list)            # [Explanation]
-    partial_explanation: list = field(default_factory=list)    # [Explanation]
+    explanation: list = field(default_factory=list)            # [Explanation | Discovered]
+    partial_explanation: list = field(default_factory=list)    # [Explanation | Discovered]
     remaining: list = field(default_factory=list)              # [structure.Structure]
     rejected: list = field(default_factory=list)               # [Rejected]
     splits: SplitNames | None = None
@@ -169,6 +215,7 @@ class Diagnosis:
     recordings: list = field(default_factory=list)             # [RecordingSummary]
     discriminating_experiment: list = field(default_factory=list)
     suggestion: dict | None = None
+    discovery: dict | None = None                              # the discovery stage (docs/physics.md 12.6)
     limitations: list = field(default_factory=list)
     timing: dict = field(default_factory=dict)
 
@@ -188,7 +235,8 @@ class Diagnosis:
             "verdict": self.verdict,
             "verdict_note": self.verdict_note,
             "mismatch": self.mismatch,
-            "explanation": [e.to_json() for e in self.explanation if e.kind == "effect"] if explained else [],
+            "explanation": [e.to_json() for e in self.explanation if e.kind in ("effect", "discovered")]
+            if explained else [],
             "recalibrated": {k: rounded(v) for k, v in self.recalibrated.items()},
             "remaining": [s.to_json() for s in self.remaining],
             "rejected": [r.to_json() for r in self.rejected],
@@ -208,6 +256,8 @@ class Diagnosis:
             out["discriminating_experiment"] = self.discriminating_experiment
         if self.suggestion:
             out["suggestion"] = self.suggestion
+        if self.discovery is not None:
+            out["discovery"] = self.discovery
         out.update({"limitations": list(self.limitations), "hypotheses": self.hypotheses, "scores": self.scores,
                     "noise": self.noise, "thresholds": self.thresholds,
                     "nominal": self.nominal, "recordings": [r.to_json() for r in self.recordings],

@@ -52,7 +52,7 @@ from .residuals import chi_square, evaluate
 
 __all__ = ["PENALTY_PER_PARAMETER", "CHI_SQUARE_PER_PARAMETER", "MODEL_FORM_SHARE", "MIN_SHARE", "MAX_EFFECTS",
            "FAMILIES", "EQUIVALENT_SHARE", "Splits",
-           "Screened", "Candidate", "split", "screen", "run_stage"]
+           "Screened", "Candidate", "split", "screen", "run_stage", "acceptance"]
 
 PENALTY_PER_PARAMETER = 0.5          # score units: ranks candidates (Occam)
 CHI_SQUARE_PER_PARAMETER = 25.0      # a 5-sigma improvement of the selection split's chi-square
@@ -348,38 +348,45 @@ def run_stage(ctx, base, *, prior, hyps, fit_idx, judge_idx, quick, stage, base_
         if ctx.progress is not None:
             ctx.progress.update(1)
     share = MIN_SHARE[min(stage, len(MIN_SHARE) - 1)]
-    x_before, x_floor = chi_square(ctx.targets, base_judge)
     for c in judged:
-        excess = max(c.heldout_base - 1.0, 0.0)
-        n_new = 1 + len(c.screened.hypothesis.companions)
-        fit_gain = c.fit_base - c.fit.score
-        # what a score below 1 buys is noise and the model-form floor: no parameter is bought there
-        gain = c.heldout_base - max(c.heldout_score, 1.0)
-        x_gain = x_before - chi_square(ctx.targets, c.heldout_eval)[0] if c.heldout_eval.blocks else -math.inf
-        x_need = n_new * max(CHI_SQUARE_PER_PARAMETER, MODEL_FORM_SHARE * x_floor)
-        if not math.isfinite(c.heldout_score):
-            c.why = "the fitted model could not be simulated on the selection recordings"
-        elif fit_gain <= 0:
-            c.why = "does not improve the fit split"
-        elif excess <= 0:
-            c.why = (f"the model already agrees with the selection recordings within noise and the model-form "
-                     f"floor (score {c.heldout_base:.3g} <= 1); {c.heldout_score:.3g} would absorb model-form error")
-        elif gain < share * excess:
-            rel = gain / excess if excess > 0 else 0.0
-            c.why = (f"selection score {c.heldout_base:.3g} -> {c.heldout_score:.3g}: removes "
-                     f"{100 * max(rel, 0):.0f} % of the excess (needs {100 * share:.0f} %)")
-        elif x_gain < x_need:
-            c.why = (f"selection score {c.heldout_base:.3g} -> {c.heldout_score:.3g}: chi-square {x_gain:.3g} "
-                     f"lower, not enough for {n_new} parameter(s) (needs {x_need:.3g}: significance, and half of "
-                     f"what a model-form error of the certified size could give)")
-        else:
-            c.accepted = True
-            c.why = (f"selection score {c.heldout_base:.3g} -> {c.heldout_score:.3g} "
-                     f"({_share_words(c.gain, excess)} of the excess removed)")
+        c.accepted, c.why = acceptance(ctx.targets, base_judge, c.heldout_eval, fit_gain=c.fit_base - c.fit.score,
+                                       n_params=1 + len(c.screened.hypothesis.companions), share=share)
     # best first, each parameter charged what it must buy (Occam: of two that explain alike,
     # the one with fewer parameters, e.g. coil_lag before the voltage drive it is a limit of)
     judged.sort(key=lambda c: c.heldout_score + PENALTY_PER_PARAMETER * (1 + len(c.screened.hypothesis.companions)))
     return screened, judged
+
+
+def acceptance(targets, base_judge, judge_eval, *, fit_gain: float, n_params: int, share: float) -> tuple[bool, str]:
+    """The selection rule (module docstring, step 3) for a model with `n_params` more fitted
+    parameters than the base: (accepted, why). `base_judge`, `judge_eval`: the base and the
+    candidate on the selection split (residuals.Evaluation); `fit_gain`: how much the
+    candidate lowers the fit split's score; `share`: of the excess score it must remove.
+    The same rule judges a vocabulary hypothesis and a discovered term (sim/discovery)."""
+    before = base_judge.score
+    after = judge_eval.score if judge_eval is not None else math.inf
+    excess = max(before - 1.0, 0.0)
+    # what a score below 1 buys is noise and the model-form floor: no parameter is bought there
+    gain = before - max(after, 1.0)
+    x_before, x_floor = chi_square(targets, base_judge)
+    x_gain = x_before - chi_square(targets, judge_eval)[0] if judge_eval is not None and judge_eval.blocks \
+        else -math.inf
+    x_need = n_params * max(CHI_SQUARE_PER_PARAMETER, MODEL_FORM_SHARE * x_floor)
+    if not math.isfinite(after):
+        return False, "the fitted model could not be simulated on the selection recordings"
+    if fit_gain <= 0:
+        return False, "does not improve the fit split"
+    if excess <= 0:
+        return False, (f"the model already agrees with the selection recordings within noise and the model-form "
+                       f"floor (score {before:.3g} <= 1); {after:.3g} would absorb model-form error")
+    if gain < share * excess:
+        return False, (f"selection score {before:.3g} -> {after:.3g}: removes {100 * max(gain / excess, 0):.0f} % "
+                       f"of the excess (needs {100 * share:.0f} %)")
+    if x_gain < x_need:
+        return False, (f"selection score {before:.3g} -> {after:.3g}: chi-square {x_gain:.3g} lower, not enough "
+                       f"for {n_params} parameter(s) (needs {x_need:.3g}: significance, and half of what a "
+                       f"model-form error of the certified size could give)")
+    return True, f"selection score {before:.3g} -> {after:.3g} ({_share_words(before - after, excess)} of the excess removed)"
 
 
 def _start_of(h) -> float:

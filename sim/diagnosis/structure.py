@@ -56,10 +56,11 @@ from scipy.stats import norm
 from .describe import RecordingInfo, steady_window
 from .noise import MODEL_FORM_FLOOR, RECORDING_TOLERANCE, Z_SIGNIFICANT, BandLimit, NoiseSpectrum
 from .result import pct
+from .result import rounded as _rounded
 from .spectral import harmonic_fit
 
 __all__ = ["STRUCTURE_Z", "ResidualBlock", "Component", "Structure", "components", "remaining",
-           "residual_blocks", "z_of_f", "cycle_regions"]
+           "residual_blocks", "model_structure", "z_of_f", "cycle_regions"]
 
 STRUCTURE_Z = Z_SIGNIFICANT
 _TRANSITION_S = 0.015          # after a jump of the input, the valve is in transition
@@ -527,3 +528,32 @@ def residual_blocks(targets, ev, preds, indices) -> list[ResidualBlock]:
         out.append(ResidualBlock(tg.info.name, tg.info.label, sig, tg.info, tg.grid, blk.residual, model,
                                  tg.rms[sig], tg.noise[sig], tg.band, ev.hf.get((i, sig)), tg.hb))
     return out
+
+
+def model_structure(targets, ev, preds, indices) -> list[Structure]:
+    """The structure a model leaves (`remaining` of docs/recordings.md): `remaining` of an
+    evaluation's blocks, plus, for a block whose whole residual exceeds noise and the
+    recording tolerance but that no component singles out, an `excess` entry, so that a
+    mismatch finding is never left without its place in `remaining`. The one rule that
+    judges the nominal model, the vocabulary's and a model with discovered terms."""
+    found = remaining(residual_blocks(targets, ev, preds, indices))
+    named = {(s.signal, r) for s in found for r in s.recordings}
+    extra = {}
+    for (i, sig), b in ev.blocks.items():
+        name = targets[i].info.name
+        if b.excess.exceeds(RECORDING_TOLERANCE) and (sig, name) not in named:
+            extra.setdefault(sig, []).append((targets[i], b))
+    for sig, items in extra.items():
+        ref = math.sqrt(sum(b.excess.reference_ms for _, b in items))
+        size = math.sqrt(sum(max(b.excess.mean_square - b.excess.noise_mean_square, 0.0) for _, b in items)) / ref
+        noise = math.sqrt(sum(b.excess.noise_mean_square for _, b in items)) / ref
+        labels = sorted({tg.info.label for tg, _ in items})
+        found.append(Structure(sig, "excess", tuple(sorted(tg.info.name for tg, _ in items)), tuple(labels),
+                               (0.0, items[0][0].band.cutoff_hz),
+                               f"{sig}: residual above noise and tolerance over the whole of {', '.join(labels)}, "
+                               f"spread over the band (no single harmonic, band or stretch of time stands out)",
+                               size, noise, max(b.excess.z for _, b in items),
+                               tuple({"recording": tg.info.name, "size_nrmse": _rounded(b.excess.excess_nrmse),
+                                      "noise_nrmse": _rounded(b.excess.noise_nrmse), "z": _rounded(b.excess.z, 3)}
+                                     for tg, b in items)))
+    return found

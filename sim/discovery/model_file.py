@@ -13,13 +13,12 @@ inner parameters by name (scale, width, rate and phase, corner_hz).
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..effects import effects_from_list
 from ..errors import Valve2dError
+from ..io import write_json
 from ..parameters import parse_assignment
 from .terms import Term
 
@@ -79,22 +78,8 @@ def load(path) -> DiscoveredModel:
 
 
 def save(model: dict, path) -> Path:
-    """Write the model file atomically (an interrupted write leaves the old file intact)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(model, f, indent=2)
-            f.write("\n")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)        # mkstemp's 0600 is not what a user's file should be
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    """Write the model file atomically (sim/io.py: an interrupted write leaves the old file intact)."""
+    return write_json(path, model)
 
 
 def apply_to(path, params, effects, assignments=()) -> tuple:

@@ -54,34 +54,46 @@ def _near(f, centres, tol):
     return any(abs(f - c) < tol for c in centres)
 
 
+def _noise_per_bin(tg, sig, f, n):
+    """What noise alone gives in a bin of the Hann periodogram of n band-limited samples:
+    the block's noise spectrum S(f) |H(f)|^2 fs/2 sum(w^2) (docs/recordings.md 2: every
+    test weighs each frequency by the noise spectrum)."""
+    w2 = float(np.sum(np.hanning(n) ** 2))
+    return tg.noise[sig].at(f) * tg.band.gain2(f) * 0.5 * tg.info.sample_rate_hz * w2
+
+
 def find_lines(targets, ev, indices) -> list[dict]:
     """Lines of the residual `ev` over the sine dwells of `indices`:
     [{frequency_hz, recordings: [names], significance, amplitude: {signal: fraction of RMS}}]."""
     peaks = []
     for (i, sig), b in ev.blocks.items():
         tg = targets[i]
-        if i not in indices or tg.info.kind != "sine" or not tg.info.frequency_hz:
+        if i not in indices or tg.info.kind != "sine" or not tg.info.frequency_hz or b.residual is None:
             continue
         fs = 1.0 / tg.sample_period
         n = len(b.residual)
         res = fs / n                                   # frequency resolution
         f0 = tg.info.frequency_hz
         harmonics = [k * f0 for k in range(0, int(tg.band.cutoff_hz / f0) + 2)]
-        f, P = _periodogram(_without_harmonics(tg.t, b.residual, harmonics), fs)
+        f, P = _periodogram(_without_harmonics(tg.grid, b.residual, harmonics), fs)
         band = (f >= MIN_LINE_HZ) & (f <= 0.9 * tg.band.cutoff_hz)
         if band.sum() < 16:
             continue
-        noise = float(np.median(P[band])) / math.log(2.0)
-        if noise <= 0:
+        # the noise per bin: the noise spectrum's, or the residual's own median level where
+        # that is higher (a misfit spread over the band)
+        noise = np.maximum(_noise_per_bin(tg, sig, f, n), float(np.median(P[band])) / math.log(2.0))
+        if not np.all(noise[band] > 0):
             continue
         mains = [k * m for m in MAINS_HZ for k in range(1, int(tg.band.cutoff_hz / m) + 2)]
+        mains += list(tg.hum.get(sig, []))
+        ratio = P / np.maximum(noise, 1e-300)
         idx = np.nonzero(band[1:-1] & (P[1:-1] > P[:-2]) & (P[1:-1] >= P[2:]) &
-                         (P[1:-1] > LINE_SIGNIFICANCE * noise))[0] + 1
+                         (ratio[1:-1] > LINE_SIGNIFICANCE))[0] + 1
         for k in idx:
             fk = float(f[k])
             if _near(fk, harmonics, res) or _near(fk, mains, max(1.5, res)):
                 continue
-            peaks.append((fk, i, sig, float(P[k] / noise), res))
+            peaks.append((fk, i, sig, float(ratio[k]), res))
     peaks.sort()
     groups = []
     for pk in peaks:
@@ -101,9 +113,9 @@ def find_lines(targets, ev, indices) -> list[dict]:
         for i, sig in {(p[1], p[2]) for p in g}:
             tg = targets[i]
             r = ev.blocks[i, sig].residual
-            c = _sine_amplitude(tg.t, r, f_ref)
+            c = _sine_amplitude(tg.grid, r, f_ref)
             amp.setdefault(sig, []).append(c / max(tg.rms[sig], 1e-300))
-            info += _frequency_information(tg, r, f_ref, c)
+            info += _frequency_information(tg, sig, r, f_ref, c)
         lines.append({"frequency_hz": float(f_ref), "recordings": sorted(targets[i].info.name for i in recs),
                       "significance": float(sum(p[3] for p in g)),
                       "frequency_sd_hz": float(1.0 / math.sqrt(info)) if info > 0 else None,
@@ -112,17 +124,20 @@ def find_lines(targets, ev, indices) -> list[dict]:
     return lines[:MAX_LINES]
 
 
-def _frequency_information(tg, r, f, amplitude) -> float:
+def _frequency_information(tg, sig, r, f, amplitude) -> float:
     """1/var of the frequency of a line of `amplitude` in one block: the Cramer-Rao bound
     var(f) = 12 sigma_w^2 / ((2 pi)^2 A^2 fs T^3) (Kay, Fundamentals of Statistical Signal
-    Processing I, 3.14), sigma_w^2 the white-equivalent level of the band-limited rest."""
-    t = tg.t
+    Processing I, 3.14), sigma_w^2 = S(f) fs/2 the white-equivalent level of the noise at
+    the line (its spectrum there), or of the band-limited rest of the residual where that
+    is larger."""
+    t = tg.grid
     X = np.column_stack([np.sin(2 * np.pi * f * t), np.cos(2 * np.pi * f * t), np.ones_like(t)])
     c, *_ = np.linalg.lstsq(X, r, rcond=None)
     rest = r - X @ c
-    sigma_w2 = float(np.mean(rest**2)) / max(tg.band.bandwidth_share, 1e-9)
-    T = float(t[-1] - t[0])
     fs = 1.0 / tg.sample_period
+    sigma_w2 = max(float(tg.noise[sig].at(f)) * 0.5 * fs,
+                   float(np.mean(rest**2)) / max(tg.band.white_noise_gain ** 2, 1e-9))
+    T = float(t[-1] - t[0])
     if sigma_w2 <= 0 or T <= 0:
         return 0.0
     return (2 * math.pi) ** 2 * amplitude**2 * fs * T**3 / (12.0 * sigma_w2)
@@ -149,7 +164,7 @@ def _sine_amplitude(t, r, f):
 def _refine(targets, ev, blocks, lo, hi) -> float:
     """The frequency maximising the pooled line power (least-squares sine fits)."""
     def cost(f):
-        return -sum(_sine_amplitude(targets[i].t, ev.blocks[i, s].residual, f) ** 2 for i, s in blocks)
+        return -sum(_sine_amplitude(targets[i].grid, ev.blocks[i, s].residual, f) ** 2 for i, s in blocks)
     return float(minimize_scalar(cost, bounds=(max(lo, MIN_LINE_HZ), hi), method="bounded",
                                  options={"xatol": 1e-4}).x)
 
@@ -209,11 +224,15 @@ def phase_spec(base, term, fitted, first):
     return base.with_terms([term], phases=phases)
 
 
-def judge_lines(ctx, base, params, lines, ports, ev_base, splits, dt, budget, new_judged) -> list:
-    """Periodic candidates at each line and port, refitted and judged (stage.Judged)."""
+def judge_lines(search, params, lines, ports) -> list:
+    """Periodic candidates at each line and port, refitted and judged (stage.Judged):
+    `search` is the stage's shared context (stage._Search)."""
+    from .stage import TermKnob, coefficient_knob
+
     out = []
     if not lines:
         return out
+    ctx, base, splits, ev_base, budget = search.ctx, search.base, search.splits, search.ev_base, search.budget
     cands = periodic_candidates(params, [ln["frequency_hz"] for ln in lines], ports)
     cols = sensitivity_columns(ctx.replayer, ctx.targets, base, cands, splits.fit, ev_base["fit"], SCREEN_TIMESTEP_S)
     base_norm = float(cols.r0 @ cols.r0)
@@ -235,24 +254,21 @@ def judge_lines(ctx, base, params, lines, ports, ev_base, splits, dt, budget, ne
         return out
     sel_cands = [c for m in models for c in cands[m[1]:m[1] + 2]]
     sel = sensitivity_columns(ctx.replayer, ctx.targets, base, sel_cands, splits.selection, ev_base["selection"],
-                              SCREEN_TIMESTEP_S) if splits.selection else None
+                              SCREEN_TIMESTEP_S)
     first = len(base.all_terms())
     for n, (share, k, amplitude, amps) in enumerate(models):
         c = cands[k]
         term = c.term.with_values(coefficient=amplitude, p2=0.0)
         fitted = _phases(cols, (k, k + 1), amplitude)
-        if sel is not None:
-            fitted.update(_phases(sel, (2 * n, 2 * n + 1), amplitude))
-        j = new_judged((c.group,), c.term.port, share, 2)
+        fitted.update(_phases(sel, (2 * n, 2 * n + 1), amplitude))
+        j = search.new_judged((c.group,), c.term.port, share, 2)
         j.periodic = {"frequency_hz": c.term.p1 / (2 * math.pi), "amplitude_linear": amplitude,
                       "amplitude_by_recording": [float(a) for a in amps],
                       "consistency": float(np.std(amps) / np.mean(amps)) if np.mean(amps) > 0 else math.inf}
         start = phase_spec(base, term, fitted, first)
         j.direction = _direction(cols, (k, k + 1), {i: v for i, v in fitted.items() if i in cols.indices})
-        from .stage import TermKnob, coefficient_knob, refit_and_judge
-
         knob = TermKnob(first, "coefficient", coefficient_knob(first, term), f"{term.port}:periodic:c")
-        out.append(refit_and_judge(ctx, start, [knob], [amplitude], j, ev_base, splits, dt, budget))
+        out.append(search.refit_and_judge(start, [knob], [amplitude], j))
     return out
 
 

@@ -8,7 +8,8 @@ For each candidate term phi_k at its port, the output sensitivity
 is one rollout of the model with a small coefficient on that term: the
 linearised response of the whole valve (stepper, coupling, bridge, sensors) to
 that term along its own trajectory, band-limited, aligned and weighted exactly
-as the residual r (residuals.Evaluation.vector, time-domain blocks). The
+as the residual r (residuals.Evaluation.vector, time-domain blocks: the noise-whitened comparison,
+each frequency weighed by the block's noise spectrum). The
 residual is then regressed on the columns,
 
     min_c || r0 + Psi c ||^2,
@@ -58,26 +59,23 @@ class Columns:
     psi: np.ndarray          # (rows, candidates): d r / d c
     rows: dict               # (i, sig) -> slice
     failed: list             # candidates whose probe run could not be simulated
-    shift: float
 
 
 def sensitivity_columns(replayer, targets, base, candidates, indices, r0_eval, dt) -> Columns:
-    """psi_k for every candidate on `indices` (one batch of rollouts), at the time
-    shift of the base evaluation `r0_eval` (its residual r0 is the regressand)."""
-    shift = r0_eval.shift
+    """psi_k for every candidate on `indices` (one batch of rollouts at step `dt`); the
+    base evaluation `r0_eval` (at the certified step) gives the regressand r0."""
     specs = [base] + [base.with_terms([c.term]) for c in candidates]
-    preds = replayer.predict(specs, indices, dt)
-    ev0 = evaluate(targets, preds[0], indices, shift)
-    v0 = td_vector(ev0, targets)
+    preds = replayer.predict(specs, list(indices), dt)
+    v0 = td_vector(evaluate(targets, preds[0], list(indices), full=False), targets)
     psi = np.zeros((len(v0), len(candidates)))
     failed = []
     for k, (c, p) in enumerate(zip(candidates, preds[1:])):
-        ev = evaluate(targets, p, indices, shift)
+        ev = evaluate(targets, p, list(indices), full=False)
         if ev.failed:
             failed.append(k)
             continue
         psi[:, k] = (td_vector(ev, targets) - v0) / c.probe
-    return Columns(list(indices), td_vector(r0_eval, targets), psi, block_rows(r0_eval, targets), failed, shift)
+    return Columns(list(indices), td_vector(r0_eval, targets), psi, block_rows(r0_eval, targets), failed)
 
 
 def stlsq(psi: np.ndarray, r0: np.ndarray, groups: list, threshold: float = STLSQ_THRESHOLD,

@@ -1,27 +1,26 @@
 """Replaying recordings under a model with discovered terms, on the diagnosis's Replayer.
 
 `DiscoverySpec` is the diagnosis's model spec (sim/diagnosis/replay.py) plus
-the discovered terms: plugin-port terms go into every run (Run.discovered, the
-plugin's table) and into the cache key; sensor-port terms are applied to the
-cached true signals like the vocabulary's sensor effects, so a sensor
-candidate costs no rollout on a `digital` recording. On a `valve` recording
-the recorded theta is the imposed input seen through the theta sensor: the
-replayed input is the true theta (sensor.true_from_measured).
+the discovered terms. It overrides the spec's replay hooks, so the
+diagnosis's one Replayer (its trace cache, its rollout counts, the command
+timing it resolved) replays it unchanged: plugin-port terms go into every run
+(`run_of`: Run.discovered, the plugin's table) and into the cache key
+(`physics_key`); sensor-port terms are applied to the measured signals like
+the vocabulary's sensor effects (`measured`), so a sensor candidate costs no
+rollout on a `digital` recording. On a `valve` recording the recorded theta is
+the imposed input seen through the theta sensor: the replayed input is the
+true theta (`imposed_rotation`, sensor.true_from_measured), and the sensor
+terms join the input's cache key (`input_key`).
 
 A time-periodic term (kind `sine` of time) has a phase that is a nuisance of
 each recording (the disturbance runs on whatever the recording's start);
 `phases` holds them per (term, recording).
-
-What the discovery needs from a Replayer is narrow: `_run(i, spec, dt)` (the
-Run of one recording), `_input_key`, `_measure` and the cache; a rebuilt
-Replayer that offers the same three hooks serves unchanged.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
 
-from ..commands import Sampled
-from ..diagnosis.replay import Replayer, Spec
+from ..diagnosis.replay import Spec
 from .sensor import measured_with_terms, true_from_measured
 
 
@@ -89,53 +88,32 @@ class DiscoverySpec(Spec):
     def sensor_terms_for(self, i: int) -> tuple:
         return self._own_phases(i, len(self.terms), self.sensor_terms) if self.phases else self.sensor_terms
 
+    # ------------------------------------------------------------------ the replay hooks
+    def _own_sensor(self, signal: str, i: int) -> tuple:
+        return tuple(t for t in self.sensor_terms_for(i) if t.port == f"sensor_{signal}")
 
-def _sensor(spec, signal, i):
-    terms = spec.sensor_terms_for(i) if isinstance(spec, DiscoverySpec) else ()
-    return tuple(t for t in terms if t.port == f"sensor_{signal}")
-
-
-class DiscoveryReplayer(Replayer):
-    """The diagnosis's Replayer with discovered terms in its runs and measurements."""
-
-    @classmethod
-    def wrap(cls, replayer: Replayer) -> DiscoveryReplayer:
-        """A replayer of the same recordings sharing `replayer`'s cache of traces."""
-        if isinstance(replayer, DiscoveryReplayer):
-            return replayer
-        out = cls(replayer.recordings, progress=replayer.progress)
-        out._cache = replayer._cache
-        return out
-
-    def _input_key(self, rec, spec):
-        key = super()._input_key(rec, spec)
-        if rec.experiment == "valve" and isinstance(spec, DiscoverySpec):
-            own = tuple(t.key() + (t.coefficient,) for t in spec.sensor_terms if t.port == "sensor_theta")
+    def input_key(self, rec):
+        key = super().input_key(rec)
+        if rec.experiment == "valve":
+            own = tuple(t.key() + (t.coefficient,) for t in self.sensor_terms if t.port == "sensor_theta")
             if own:
-                key = (key, own, spec.phases)
+                key = (key, own, self.phases)
         return key
 
-    def _run(self, i, spec, dt):
-        run = super()._run(i, spec, dt)
-        if not isinstance(spec, DiscoverySpec):
-            return run
-        rec = self.recordings[i]
-        own = _sensor(spec, "theta", i)
-        if rec.experiment == "valve" and own:
-            t = rec.t - rec.t[0]
-            theta = true_from_measured(own, "theta", t, rec.theta)
-            run = replace(run, command=Sampled(t - spec.tau_theta, theta / spec.k_theta))
-        if spec.terms:
-            run = replace(run, discovered=spec.terms_for(i))
-        return run
+    def imposed_rotation(self, i, t, theta_rec):
+        own = self._own_sensor("theta", i)
+        theta = true_from_measured(own, "theta", t, theta_rec) if own else theta_rec
+        return super().imposed_rotation(i, t, theta)
 
-    def _measure(self, i, spec, tr):
-        pred = super()._measure(i, spec, tr)
-        terms = spec.sensor_terms_for(i) if isinstance(spec, DiscoverySpec) else ()
+    def run_of(self, i, run):
+        return replace(run, discovered=self.terms_for(i)) if self.terms else run
+
+    def measured(self, i, experiment, pred):
+        terms = self.sensor_terms_for(i)
         if not terms:
             return pred
         x = measured_with_terms(terms, "x", pred.t, pred.x)
         theta = pred.theta
-        if self.recordings[i].experiment != "valve":
+        if experiment != "valve":           # on the valve rig the recorded theta is the input
             theta = measured_with_terms(terms, "theta", pred.t, pred.theta)
         return replace(pred, theta=theta, x=x)

@@ -1,30 +1,34 @@
 """The discovery stage: from a structured residual to a discovered term, judged like
 the vocabulary (docs/physics.md 12.5-12.6).
 
-    result = discover(replayer, targets, base_spec, Splits(fit, selection, test))
+    result = discover(replayer, targets, base_spec, splits)     # splits: the engine's three
 
-1. Replay the base model (the vocabulary stage's final model) on every split;
-   the residual's excess energy per (signal, experiment) ranks the ports
-   (ports.py).
+1. Replay the base model (the nominal model, or the vocabulary stage's model as
+   fitted on the fit split) on every split; the residual's excess energy per
+   (signal, experiment) ranks the ports (ports.py).
 2. Build the candidate library of the ports that reach the residual
    (library.py) and its sensitivity columns on the fit split, one rollout each
-   (regression.py).
+   (regression.py), in the diagnosis's own comparison: band-limited, nuisances
+   profiled out, every frequency weighed by the noise spectrum.
 3. Sparse regression (STLSQ per port and over the leading ports, plus the best
    single terms of each port) gives candidate models of at most MAX_TERMS
    terms. Their linearised improvement on the selection split (columns there
    too) orders them; the best few are refitted by nonlinear least squares in
    MuJoCo rollouts at the certified step, coefficients and inner parameters
-   together, with intervals (diagnosis/fit.py). Lines of the residual give
-   periodic candidates (periodic.py), handled alike.
+   together (diagnosis/fit.py). Lines of the residual give periodic candidates
+   (periodic.py), handled alike.
 4. Judged on the selection split by the vocabulary's own rule
-   (diagnosis/select.py): the fit split improves, the held-out score drops by
-   at least PENALTY_PER_PARAMETER per fitted parameter and by MIN_SHARE of the
-   excess; and, so that no term absorbs what two honest implementations of
-   the same physics may differ by, the held-out excess it removes exceeds the
-   set tolerance (0.75 %) on a signal or the recording tolerance (2 %) on one
-   recording, or it resolves a mismatch finding of the selection recordings
-   (the diagnosis's own test) without raising a new one. The chosen model is then reported on the test split, which took
-   no part in choosing it.
+   (diagnosis/select.py `acceptance`): the fit split improves; the selection
+   split's excess score drops by MIN_SHARE; and its whitened chi-square, counted
+   down to the noise, drops by a 5-sigma improvement per fitted parameter and by
+   half of what a model-form misfit of the certified size would add there,
+   whichever is larger (so that no term absorbs what two honest implementations
+   of the same physics may differ by). Of the accepted models the best by its
+   selection score plus PENALTY_PER_PARAMETER per parameter is chosen.
+5. The chosen model is refitted on the fit and selection splits together (its
+   reported values and intervals, as the vocabulary's), and reported on the test
+   split, which took no part in choosing it; the structure rule
+   (diagnosis/structure.py `model_structure`) says what it leaves.
 """
 from __future__ import annotations
 
@@ -36,31 +40,24 @@ import numpy as np
 
 from ..diagnosis.fit import Context, FitResult, evaluate_values, fit
 from ..diagnosis.hypotheses import Knob
-from ..diagnosis.noise import RECORDING_TOLERANCE, SET_TOLERANCE
 from ..diagnosis.replay import SCREEN_TIMESTEP_S
 from ..diagnosis.residuals import evaluate
-from ..diagnosis.select import EQUIVALENT_SHARE, MIN_SHARE, PENALTY_PER_PARAMETER
+from ..diagnosis.select import EQUIVALENT_SHARE, MIN_SHARE, PENALTY_PER_PARAMETER, Splits, acceptance
+from ..diagnosis.structure import model_structure
+from ..errors import Valve2dError
 from ..model import DEFAULT_TIMESTEP_S
-from ..simulate import simulate_batch
 from . import periodic
 from .library import build_library, p90, trajectory_variables
 from .ports import MIN_REACH, rank_ports, residual_energy
 from .regression import MAX_TERMS, correlation, least_squares, sensitivity_columns, stlsq, td_vector
-from .replay import DiscoveryReplayer, DiscoverySpec
+from .replay import DiscoverySpec
 from .terms import KINDS, PORTS
+
+__all__ = ["Budget", "DiscoveryResult", "Judged", "Splits", "TermKnob", "coefficient_knob", "discover"]
 
 MIN_LINEAR_SHARE = 0.1     # a candidate model must remove 10 % of the fit split's ||r||^2 (linearised)
 _VALVE_BLIND = ("theta_dot", "rotor", "rotor_dot", "twist", "twist_dot", "field_angle", "electrical_angle",
                 "load_angle", "measured_theta")   # meaningless on a `valve` recording (theta imposed)
-
-
-@dataclass(frozen=True)
-class Splits:
-    """Recording indices: fit (coefficients), selection (choosing), test (reporting only)."""
-
-    fit: list
-    selection: list
-    test: list = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -106,7 +103,6 @@ class Judged:
     selection_eval: object = None
     accepted: bool = False
     why: str = ""
-    removed: dict = field(default_factory=dict)      # excess NRMSE removed on the selection split
     spec: DiscoverySpec | None = None
     direction: np.ndarray | None = None              # the model's linear response (fit-split rows)
     origin: str = ""
@@ -133,14 +129,18 @@ class DiscoveryResult:
     energy: dict
     base: DiscoverySpec
     splits: Splits
-    evaluations: dict              # "base"/"final" -> {"fit", "selection", "test"} Evaluations
-    library_size: int
+    evaluations: dict              # "base"/"final" -> {"all", "fit", "selection", "test", "heldout"} Evaluations
+    library_size: int = 0
+    final_fit: FitResult | None = None     # the chosen model refitted on fit + selection (values, intervals)
+    final_preds: list = field(default_factory=list)    # the final model on every compared recording (sorted)
+    indices: list = field(default_factory=list)        # those recordings
     rollouts: int = 0
     steps: int = 0
     wall_s: float = 0.0
+    cpu_s: float = 0.0
     equally_good: list = field(default_factory=list)
     resembles: list = field(default_factory=list)
-    remaining: list = field(default_factory=list)
+    remaining: list = field(default_factory=list)  # structure.Structure the final model leaves
     note: str = ""
     lines: list = field(default_factory=list)
     models: list = field(default_factory=list)     # candidate models of the regression, in refit order
@@ -148,11 +148,15 @@ class DiscoveryResult:
     targets_labels: dict = field(default_factory=dict)
     split_names: dict = field(default_factory=dict)
 
-    def entries(self) -> list:
-        """docs/recordings.md `explanation[]` entries of the discovered terms."""
+    def discovered(self) -> list:
+        """The discovered terms as typed entries (diagnosis.result.Discovered)."""
         from .words import entries
 
         return entries(self)
+
+    def entries(self) -> list[dict]:
+        """The docs/recordings.md `explanation[]` entries of the discovered terms (JSON)."""
+        return [e.to_json() for e in self.discovered()]
 
     def summary(self) -> dict:
         from .words import summary
@@ -169,94 +173,179 @@ class DiscoveryResult:
         return self.chosen is not None
 
     @property
+    def fitted(self) -> FitResult | None:
+        """The fit whose values and intervals are reported: the final refit, else the fit split's."""
+        return self.final_fit or (self.chosen.fit if self.chosen else None)
+
+    @property
     def spec(self) -> DiscoverySpec:
-        return self.chosen.spec if self.chosen else self.base
+        if not self.chosen:
+            return self.base
+        return self.final_fit.spec if self.final_fit is not None else self.chosen.spec
 
     @property
     def terms(self) -> tuple:
         """The discovered terms (without the base model's own)."""
         if not self.chosen:
             return ()
-        return self.chosen.spec.all_terms()[len(self.base.all_terms()):]
+        return self.spec.all_terms()[len(self.base.all_terms()):]
+
+
+@dataclass
+class _Search:
+    """What every refit and judgement of one discovery shares."""
+
+    ctx: Context
+    base: DiscoverySpec
+    splits: Splits
+    ev_base: dict
+    dt: float
+    budget: Budget
+    min_share: float
+
+    def refit_and_judge(self, start, knobs, values0, j: Judged, intervals: bool = False) -> Judged:
+        """Least squares of `knobs` from `values0` in rollouts on the fit split (diagnosis.fit),
+        the result evaluated on the selection split and judged by the vocabulary's rule."""
+        try:
+            res = fit(self.ctx, start, knobs, [values0], indices=self.splits.fit, dt=self.dt,
+                      max_nfev=self.budget.nfev, intervals=intervals)
+        except FloatingPointError:
+            j.why = "the refit could not simulate the candidate"
+            return j
+        j.fit, j.spec, j.fit_score = res, res.spec, res.score
+        j.selection_eval = evaluate_values(self.ctx, res.spec, [], [[]], indices=self.splits.selection, dt=self.dt)[0]
+        j.selection_score = j.selection_eval.score
+        j.accepted, j.why = acceptance(self.ctx.targets, self.ev_base["selection"], j.selection_eval,
+                                       fit_gain=self.ev_base["fit"].score - j.fit_score, n_params=j.n_params,
+                                       share=self.min_share)
+        if self.ctx.progress is not None:
+            self.ctx.progress.update(1)
+        return j
+
+    def new_judged(self, groups, port, share, n_params) -> Judged:
+        return Judged(groups, port, share, n_params, self.ev_base["selection"].score)
 
 
 # ------------------------------------------------------------------ the stage
 def discover(replayer, targets, base_spec, splits: Splits, *, vocabulary=(), rejected=None,
-             budget: Budget = Budget(), progress=None) -> DiscoveryResult:
+             budget: Budget = Budget(), progress=None, min_share: float = MIN_SHARE[0]) -> DiscoveryResult:
     """Discover terms outside the vocabulary on top of `base_spec` (see the module docstring).
 
-    replayer: a diagnosis Replayer of the recording set (its trace cache is shared);
-    targets: residuals.Target per recording, noise estimated (residuals.estimate_noise);
-    vocabulary: diagnosis Hypotheses a discovered term is compared with;
-    rejected: {hypothesis key: why the vocabulary stage rejected it}."""
-    clock = time.perf_counter()
-    rep = DiscoveryReplayer.wrap(replayer)
-    rollouts0, steps0 = rep.rollouts, rep.steps
-    ctx = Context(rep, targets, progress)
+    replayer: the diagnosis's Replayer of the recording set (its cache, counts and command
+    timing are shared); targets: residuals.Target per recording, noise estimated
+    (residuals.estimate_noise); splits: select.Splits of recording indices (the engine's
+    fit / selection / test); vocabulary: diagnosis Hypotheses a discovered term is compared
+    with; rejected: {hypothesis key: why the vocabulary stage rejected it}; progress: a
+    progress.Progress (one bar per phase); min_share: of the selection split's excess score
+    a model must remove (select.MIN_SHARE of the stage it stands for)."""
+    clock, cpu0 = time.perf_counter(), time.process_time()
+    rollouts0, steps0 = replayer.rollouts, replayer.steps
+    ctx = Context(replayer, targets)
     base = DiscoverySpec.of(base_spec)
     p = base.params
     dt = DEFAULT_TIMESTEP_S
     fit_idx = list(splits.fit)
-
-    ev_base = _evaluations(ctx, base, splits, dt)
+    every = sorted(set(splits.fit) | set(splits.selection) | set(splits.test))
+    ev_base, _ = _evaluations(ctx, base, splits, every, dt)
     energy = residual_energy(ev_base["fit"], targets)
     ports = rank_ports(energy)
-    searched = [d["port"] for d in ports if d["score"] >= MIN_REACH][:budget.ports]
-
-    variables = _variables(rep, targets, base, fit_idx, dt, p)
-    library = build_library(p, variables, targets[fit_idx[0]].band.cutoff_hz, searched)
-    judged: list[Judged] = []
-    considered = []
-    if library:
-        cols = sensitivity_columns(rep, targets, base, library, fit_idx, ev_base["fit"], SCREEN_TIMESTEP_S)
-        models = _candidate_models(cols, library, searched, budget)
-        models = _rank_on_selection(ctx, base, library, models, ev_base, splits)
-        considered = models
-        for model in _refit_order(models, budget.refits):
-            judged.append(_refit_and_judge(ctx, base, library, model, cols, ev_base, splits, dt, budget))
-        judged += _pruned(ctx, base, library, judged, cols, ev_base, splits, dt, budget)
-    lines = periodic.find_lines(targets, ev_base["fit"], fit_idx)
-    judged += periodic.judge_lines(ctx, base, p, lines, searched, ev_base, splits, dt, budget,
-                                   lambda groups, port, share, n: Judged(groups, port, share, n, _score(ev_base)))
-    judged.sort(key=lambda j: j.penalised)
-    accepted = [j for j in judged if j.accepted]
-    chosen = accepted[0] if accepted else None
-
-    result = DiscoveryResult(chosen, judged, ports, energy, base, splits, {"base": ev_base}, len(library),
-                             lines=lines, models=[{"terms": list(m.groups), "origin": m.origin,
-                                                   "linear_share": round(m.share, 3),
-                                                   "predicted_selection_gain": round(m.predicted_gain, 3)}
-                                                  for m in considered])
-    result.sizes = {name: p90(v) for name, v in variables.items()}
+    result = DiscoveryResult(None, [], ports, energy, base, splits, {"base": ev_base}, indices=every)
     result.targets_labels = {i: tg.info.label for i, tg in enumerate(targets)}
     result.split_names = {name: [targets[i].info.name for i in getattr(splits, name)]
                           for name in ("fit", "selection", "test")}
-    every = sorted(set(splits.fit) | set(splits.selection) | set(splits.test))
-    ev_base["all"] = evaluate_values(ctx, base, [], [[]], every, dt, shift=ev_base["fit"].shift)[0]
-    if chosen is not None:
-        spec = chosen.spec
-        if chosen.periodic is not None:
-            spec = chosen.spec = periodic.with_test_phases(ctx, chosen, base, splits.test, ev_base["test"])
-        shift = chosen.fit.evaluation.shift
-        final = result.evaluations["final"] = _evaluations(ctx, spec, splits, dt, shift=shift)
-        final["all"] = evaluate_values(ctx, spec, [], [[]], every, dt, shift=shift)[0]
-        result.equally_good = _equally_good(chosen, accepted[1:])
-        from ..diagnosis.engine import mismatch_findings
 
-        result.remaining = mismatch_findings(final["all"], targets)
-        if vocabulary and chosen.direction is not None:
-            result.resembles = _resembles(ctx, base, chosen, ev_base["fit"], vocabulary, rejected or {}, fit_idx)
-    else:
+    def finished() -> DiscoveryResult:
+        result.rollouts = replayer.rollouts - rollouts0
+        result.steps = replayer.steps - steps0
+        result.wall_s = time.perf_counter() - clock
+        result.cpu_s = time.process_time() - cpu0
+        return result
+
+    if not splits.selection or ev_base["selection"].failed:
+        result.note = ("no selection split (a set too small to hold recordings out): a discovered term could not "
+                       "be judged on recordings that took no part in fitting it, so none is searched")
+        return finished()
+    search = _Search(ctx, base, splits, ev_base, dt, budget, min_share)
+    searched = [d["port"] for d in ports if d["score"] >= MIN_REACH][:budget.ports]
+    variables = _variables(replayer, targets, base, fit_idx, dt)
+    library = build_library(p, variables, targets[fit_idx[0]].band.cutoff_hz, searched)
+    result.library_size = len(library)
+    result.sizes = {name: p90(v) for name, v in variables.items()}
+    judged: list[Judged] = []
+    considered = []
+    lines = periodic.find_lines(targets, ev_base["fit"], fit_idx)
+    if library:
+        replayer.progress = _phase(progress, f"discovery: sensitivities of {len(library)} candidate terms",
+                                   (len(library) + 1) * len(fit_idx))
+        cols = sensitivity_columns(replayer, targets, base, library, fit_idx, ev_base["fit"], SCREEN_TIMESTEP_S)
+        models = _candidate_models(cols, library, searched, budget)
+        replayer.progress = None
+        models = _rank_on_selection(ctx, base, library, models, ev_base, splits)
+        considered = models
+        order = _refit_order(models, budget.refits, library)
+        ctx.progress = _phase(progress, "discovery: refitting candidate models in rollouts",
+                              len(order) + 2 * budget.refits * bool(lines), "model")
+        for model in order:
+            judged.append(_refit_and_judge(search, library, model, cols))
+        judged += _pruned(search, library, judged, cols)
+    elif lines:
+        ctx.progress = _phase(progress, "discovery: refitting periodic candidates in rollouts", 2 * budget.refits,
+                              "model")
+    judged += periodic.judge_lines(search, p, lines, searched)
+    ctx.progress = None
+    judged.sort(key=lambda j: j.penalised)
+    accepted = [j for j in judged if j.accepted]
+    result.chosen = accepted[0] if accepted else None
+    result.judged, result.lines = judged, lines
+    result.models = [{"terms": list(m.groups), "origin": m.origin, "linear_share": round(m.share, 3),
+                      "predicted_selection_gain": round(m.predicted_gain, 3)} for m in considered]
+    chosen = result.chosen
+    if chosen is None:
         result.note = _nothing_note(judged, library, lines)
-    result.rollouts = rep.rollouts - rollouts0
-    result.steps = rep.steps - steps0
-    result.wall_s = time.perf_counter() - clock
-    return result
+        return finished()
+    if chosen.periodic is not None:
+        chosen.spec = periodic.with_test_phases(ctx, chosen, base, splits.test, ev_base["test"])
+    ctx.progress = _phase(progress, "discovery: refitting the chosen model on fit + selection", 1, "fit")
+    result.final_fit = _final_refit(search, chosen)
+    ctx.progress = None
+    final, preds = _evaluations(ctx, result.spec, splits, every, dt)
+    if final["all"].failed:         # the refit cannot be replayed everywhere: the fit split's values
+        result.final_fit = None
+        final, preds = _evaluations(ctx, result.spec, splits, every, dt)
+    result.evaluations["final"] = final
+    result.final_preds = preds
+    result.remaining = model_structure(targets, final["all"], preds, every) if not final["all"].failed else []
+    result.equally_good = _equally_good(chosen, accepted[1:])
+    if vocabulary and chosen.direction is not None:
+        result.resembles = _resembles(ctx, base, chosen, vocabulary, rejected or {}, fit_idx)
+    return finished()
+
+
+def _phase(progress, name, total, unit="run"):
+    return progress.phase(name, total, unit) if progress is not None else None
+
+
+def _final_refit(search: _Search, chosen: Judged) -> FitResult | None:
+    """The chosen model's knobs refitted on the fit and selection splits together, with
+    intervals (as the vocabulary's final model); None when the refit cannot simulate."""
+    both = sorted(set(search.splits.fit) | set(search.splits.selection))
+    knobs = list(chosen.fit.hypotheses)
+    try:
+        res = fit(search.ctx, chosen.fit.spec_base, knobs, [list(chosen.fit.values)], indices=both, dt=search.dt,
+                  max_nfev=search.budget.nfev)
+    except FloatingPointError:
+        res = None
+    if search.ctx.progress is not None:
+        search.ctx.progress.update(1)
+    if res is None:
+        return None
+    if chosen.spec is not chosen.fit.spec:      # phases added on the test recordings: keep them
+        res.spec = res.spec.with_phases(chosen.spec.phases)
+    return res
 
 
 def _shapes(j) -> frozenset:
-    n = len(j.spec.all_terms()) if j.spec is not None else 0
-    return frozenset((t.port, t.kind, t.variable) for t in (j.spec.all_terms() if n else ()))
+    return frozenset((t.port, t.kind, t.variable) for t in (j.spec.all_terms() if j.spec is not None else ()))
 
 
 def _equally_good(chosen, others) -> list:
@@ -274,19 +363,14 @@ def _equally_good(chosen, others) -> list:
     return out
 
 
-def _score(ev_base) -> float:
-    return ev_base["selection"].score if ev_base["selection"] is not None else math.nan
-
-
-def _variables(rep, targets, base, fit_idx, dt, p) -> dict:
+def _variables(replayer, targets, base, fit_idx, dt) -> dict:
     """The valve variables along the base model's runs of the fit split (mechanical
     variables from `digital` recordings only)."""
-    runs = [rep._run(i, base, dt) for i in fit_idx]
-    results = simulate_batch(runs)
-    rep.rollouts += len(runs)
-    rep.steps += sum(int(round(r.duration / r.dt)) for r in runs)
     out: dict = {}
-    for i, res in zip(fit_idx, results):
+    p = base.params
+    for i, res in zip(fit_idx, replayer.full_results(base, fit_idx, dt)):
+        if res is None:
+            continue
         valve = targets[i].info.experiment == "valve"
         for name, values in trajectory_variables(res, p).items():
             if not (valve and name in _VALVE_BLIND):
@@ -294,14 +378,17 @@ def _variables(rep, targets, base, fit_idx, dt, p) -> dict:
     return out
 
 
-def _evaluations(ctx, spec, splits, dt, shift=None) -> dict:
-    """One model on each split: the fit split fits the time shift, the others use it."""
-    fit_ev = evaluate_values(ctx, spec, [], [[]], splits.fit, dt, shift=shift)[0]
-    out = {"fit": fit_ev}
-    for name in ("selection", "test"):
-        idx = getattr(splits, name)
-        out[name] = evaluate_values(ctx, spec, [], [[]], idx, dt, shift=fit_ev.shift)[0] if idx else None
-    return out
+def _evaluations(ctx, spec, splits, every, dt) -> tuple[dict, list]:
+    """One model on every compared recording ("all", with the physical residuals), and its
+    parts: the fit, selection and test splits and the held-out recordings (selection and
+    test); with its predictions on `every`."""
+    preds = ctx.replayer.predict([spec], every, dt)[0]
+    whole = evaluate(ctx.targets, preds, every)
+    out = {"all": whole, "fit": whole.subset(splits.fit)}
+    for name, idx in (("selection", splits.selection), ("test", splits.test),
+                      ("heldout", tuple(splits.selection) + tuple(splits.test))):
+        out[name] = whole.subset(idx) if idx else None
+    return out, preds
 
 
 # ------------------------------------------------------------------ candidate models
@@ -357,8 +444,12 @@ def _candidate_models(cols, library, ports, budget) -> list[_Model]:
             gk = [k for k in ks if groups[k] == g]
             singles.append((least_squares(psi, r0, gk)[1], g, gk))
         singles.sort(key=lambda s: -s[0])
-        for _, g, gk in singles[:2]:
-            add({g: gk}, f"best single term at the {port} port")
+        taken = set()           # the two best of different shapes (a refit fits the inner parameters)
+        for _, g, gk in singles:
+            shape = frozenset(_shape_key(library[k].term) for k in gk)
+            if shape not in taken and len(taken) < 2:
+                taken.add(shape)
+                add({g: gk}, f"best single term at the {port} port")
     lead = [k for port in ports[:3] for k in by_port.get(port, [])]
     if lead:
         act = stlsq(psi[:, lead], r0, [groups[k] for k in lead], max_groups=budget.max_terms)
@@ -383,17 +474,27 @@ def _rank_on_selection(ctx, base, library, models, ev_base, splits) -> list[_Mod
     return sorted(models, key=lambda m: -m.predicted_gain)
 
 
-def _refit_order(models, n) -> list:
+def _refit_order(models, n, library) -> list:
     """Alternately the best by linearised selection gain and by fit-split share: the
     linearisation that ranks them on the selection split is poorest for the strongly
-    nonlinear terms, which the fit-split share still finds."""
+    nonlinear terms, which the fit-split share still finds. A model of the same shapes as
+    one already in (the same kinds of the same variables at the same ports, other starting
+    inner parameters: _shape_key) is not refitted again: the refit fits the inner parameters."""
     by_share = sorted(models, key=lambda m: -m.share)
-    out = []
+    out, shapes = [], set()
     for a, b in zip(models, by_share):
         for m in (a, b):
-            if m not in out and len(out) < n:
+            shape = frozenset(_shape_key(library[k].term) for k in m.cols)
+            if m not in out and shape not in shapes and len(out) < n:
                 out.append(m)
+                shapes.add(shape)
     return out
+
+
+def _shape_key(term) -> tuple:
+    """What a refit cannot change of a term: port, kind, variable (and a harmonic's multiple,
+    which is not fitted)."""
+    return (term.port, term.kind, term.variable, term.p1 if term.kind == "sine" else None)
 
 
 def _insignificant_groups(j, library) -> set:
@@ -406,13 +507,13 @@ def _insignificant_groups(j, library) -> set:
     return {g for g, flags in sig.items() if not any(flags)}
 
 
-def _pruned(ctx, base, library, judged, cols, ev_base, splits, dt, budget) -> list:
+def _pruned(search: _Search, library, judged, cols) -> list:
     """Backward elimination: a model with a term whose coefficient is not significant
     is refitted without it (once per reduced model not judged yet)."""
     seen = {j.groups for j in judged}
     out = []
     for j in list(judged):
-        if j.fit is None or len(j.groups) < 2:
+        if j.fit is None or len(j.groups) < 2 or not j.fit.interval95:
             continue
         drop = _insignificant_groups(j, library)
         keep = [k for k in j.cols if library[k].group not in drop]
@@ -424,7 +525,7 @@ def _pruned(ctx, base, library, judged, cols, ev_base, splits, dt, budget) -> li
         port = " + ".join(sorted({library[k].term.port for k in keep}))
         model = _Model(groups, keep, coef, share, port, f"{j.origin}, without the insignificant "
                        f"{', '.join(sorted(drop))}", _n_params(library, keep))
-        out.append(_refit_and_judge(ctx, base, library, model, cols, ev_base, splits, dt, budget))
+        out.append(_refit_and_judge(search, library, model, cols))
     return out
 
 
@@ -458,102 +559,18 @@ def _inner_unit(term) -> str:
     return VARIABLES[term.variable].unit
 
 
-def _refit_and_judge(ctx, base, library, model, cols, ev_base, splits, dt, budget) -> Judged:
+def _refit_and_judge(search: _Search, library, model, cols) -> Judged:
+    """A candidate model of the regression refitted in rollouts and judged; a model of
+    several terms gets its intervals (the pruning reads them)."""
+    base = search.base
     terms = [library[k].term.with_values(coefficient=float(c)) for k, c in zip(model.cols, model.coefficients)]
-    j = Judged(model.groups, model.port, model.share, model.n_params, _score(ev_base), origin=model.origin,
-               direction=cols.psi[:, model.cols] @ model.coefficients, cols=list(model.cols),
-               first=len(base.all_terms()))
+    j = search.new_judged(model.groups, model.port, model.share, model.n_params)
+    j.origin, j.cols, j.first = model.origin, list(model.cols), len(base.all_terms())
+    j.direction = cols.psi[:, model.cols] @ model.coefficients
     start = base.with_terms(terms)
     knobs = _knobs(start, j.first, library, model)
     values0 = [getattr(start.all_terms()[k.index], k.field_name) for k in knobs]
-    return refit_and_judge(ctx, start, knobs, values0, j, ev_base, splits, dt, budget)
-
-
-def refit_and_judge(ctx, start, knobs, values0, j: Judged, ev_base, splits, dt, budget) -> Judged:
-    """Least squares of `knobs` from `values0` in rollouts on the fit split (diagnosis.fit,
-    with its intervals), the result evaluated on the selection split and judged."""
-    try:
-        res = fit(ctx, start, knobs, [values0], splits.fit, dt, max_nfev=budget.nfev)
-    except FloatingPointError:
-        j.why = "the refit could not simulate the candidate"
-        return j
-    j.fit, j.spec, j.fit_score = res, res.spec, res.score
-    if splits.selection:
-        j.selection_eval = evaluate_values(ctx, res.spec, [], [[]], splits.selection, dt,
-                                           shift=res.evaluation.shift)[0]
-        j.selection_score = j.selection_eval.score
-    judge(j, ev_base)
-    return j
-
-
-# ------------------------------------------------------------------ judgement
-def judge(j: Judged, ev_base) -> None:
-    """The vocabulary's acceptance rule, plus an improvement beyond the model-form tolerance."""
-    base_fit, base_sel = ev_base["fit"], ev_base["selection"]
-    if base_sel is None:
-        j.why = "no selection split: nothing can be judged"
-        return
-    fit_gain = base_fit.score - j.fit_score
-    gain = base_sel.score - j.selection_score
-    excess = max(base_sel.score - 1.0, 0.0)
-    need = max(PENALTY_PER_PARAMETER * j.n_params, MIN_SHARE[0] * excess)
-    j.removed = _removed(base_sel, j.selection_eval) if j.selection_eval is not None else {}
-    set_removed = max((v for k, v in j.removed.items() if not isinstance(k, tuple)), default=0.0)
-    rec_removed = max((v for k, v in j.removed.items() if isinstance(k, tuple)), default=0.0)
-    resolved = _resolved(base_sel, j.selection_eval) if j.selection_eval is not None else 0
-    if not math.isfinite(j.selection_score):
-        j.why = "the fitted model could not be simulated on the selection recordings"
-    elif fit_gain <= 0:
-        j.why = "does not improve the fit split"
-    elif gain < need:
-        j.why = (f"held-out score {base_sel.score:.3g} -> {j.selection_score:.3g}: a gain of {gain:.3g} "
-                 f"(needs {need:.3g}: {PENALTY_PER_PARAMETER} per parameter, {j.n_params} parameter(s), and "
-                 f"{100 * MIN_SHARE[0]:.0f} % of the excess {excess:.3g})")
-    elif set_removed <= SET_TOLERANCE and rec_removed <= RECORDING_TOLERANCE and resolved <= 0:
-        j.why = (f"held-out score {base_sel.score:.3g} -> {j.selection_score:.3g}, but the excess it removes "
-                 f"({100 * set_removed:.2f} % NRMSE over the split, {100 * rec_removed:.2f} % on one recording) is "
-                 f"within what two honest implementations of the same physics may differ by "
-                 f"({100 * SET_TOLERANCE:.2f} % / {100 * RECORDING_TOLERANCE:.0f} %), and it resolves no mismatch "
-                 f"finding of the selection recordings")
-    else:
-        j.accepted = True
-        share = gain / excess if excess > 0 else 1.0
-        j.why = (f"held-out score {base_sel.score:.3g} -> {j.selection_score:.3g} "
-                 f"({'all' if share >= 1 else f'{100 * share:.0f} %'} of the excess removed)")
-
-
-def _findings(ev) -> set:
-    """The mismatch findings of an evaluation (the diagnosis's test: excess above the set
-    tolerance per signal, above the recording tolerance per block, and significant)."""
-    out = set()
-    for sig in ev.excess_nrmse():
-        p = ev.pooled(sig)
-        if p is not None and p.exceeds(SET_TOLERANCE):
-            out.add(sig)
-    for key, b in ev.blocks.items():
-        if b.excess.exceeds(RECORDING_TOLERANCE):
-            out.add(key)
-    return out
-
-
-def _resolved(before, after) -> int:
-    """Findings of `before` that `after` no longer has, or -1 if `after` has a new one."""
-    b, a = _findings(before), _findings(after)
-    return -1 if a - b else len(b - a)
-
-
-def _removed(before, after) -> dict:
-    """Excess NRMSE removed, sqrt(max(0, ex_before^2 - ex_after^2)): per signal over the
-    split (key sig) and per block (key (i, sig))."""
-    out = {}
-    eb, ea = before.excess_nrmse(), after.excess_nrmse()
-    for sig in eb:
-        out[sig] = math.sqrt(max(0.0, eb[sig] ** 2 - ea.get(sig, 0.0) ** 2))
-    for key, b in before.blocks.items():
-        a = after.blocks.get(key)
-        if a is not None:
-            out[key] = math.sqrt(max(0.0, b.excess.excess_nrmse ** 2 - a.excess.excess_nrmse ** 2))
-    return out
+    return search.refit_and_judge(start, knobs, values0, j, intervals=len(model.groups) >= 2)
 
 
 def _probe_value(h) -> float | None:
@@ -568,23 +585,26 @@ def _probe_value(h) -> float | None:
     return v
 
 
-def _resembles(ctx, base, chosen, base_fit_ev, vocabulary, rejected, fit_idx) -> list:
+def _resembles(ctx, base, chosen, vocabulary, rejected, fit_idx) -> list:
     """Vocabulary effects whose sensitivity column on the fit split points where the
     discovered model's does (|correlation|), with why the vocabulary stage rejected them."""
     specs, used = [], []
     for h in vocabulary:
         v = _probe_value(h)
-        if v is not None:
+        if v is None:
+            continue
+        try:
             specs.append(DiscoverySpec.of(h.apply(base.base(), v)))
-            used.append(h)
+        except Valve2dError:        # a value the effect refuses on this valve: nothing to compare
+            continue
+        used.append(h)
     if not specs:
         return []
-    shift = base_fit_ev.shift
     preds = ctx.replayer.predict([base] + specs, fit_idx, SCREEN_TIMESTEP_S)
-    v0 = td_vector(evaluate(ctx.targets, preds[0], fit_idx, shift), ctx.targets)
+    v0 = td_vector(evaluate(ctx.targets, preds[0], fit_idx, full=False), ctx.targets)
     out = []
     for h, pr in zip(used, preds[1:]):
-        ev = evaluate(ctx.targets, pr, fit_idx, shift)
+        ev = evaluate(ctx.targets, pr, fit_idx, full=False)
         if not ev.failed:
             rho = correlation(td_vector(ev, ctx.targets) - v0, chosen.direction)
             out.append({"effect": h.key, "correlation": round(abs(rho), 3),

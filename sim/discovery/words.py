@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from ..diagnosis.result import Discovered, FitFigures, rounded
 from .library import port_scales
 from .terms import KINDS, PORTS, VARIABLES, Term
 
@@ -23,12 +24,6 @@ PORT_FAMILY = {"rotor_torque": "rotor", "spool_torque": "spool_rotation", "slide
                "sensor_x": "sensor"}
 SIGN_LIKE = 0.1           # a tanh whose scale is below this share of |u|'s 90th percentile reads as sign(u)
 _PREFIX = [(1e-9, "n"), (1e-6, "u"), (1e-3, "m"), (1.0, ""), (1e3, "k"), (1e6, "M")]
-
-
-def _r(v, n=5):
-    if v is None or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
-        return None
-    return float(f"{float(v):.{n}g}")
 
 
 def eng(value: float, unit: str, digits: int = 3) -> str:
@@ -146,7 +141,7 @@ def _amplitude_interval(a, b, intervals) -> dict:
 def _merge_pairs(result):
     """The discovered terms with each harmonic's sine and cosine merged into one term
     (amplitude, phase), and the knob indices behind each."""
-    fit = result.chosen.fit
+    fit = result.fitted
     first = len(result.base.all_terms())
     terms = list(result.terms)
     knobs = {}
@@ -191,18 +186,18 @@ def _merge_pairs(result):
     return out
 
 
-def _fit_figures(result) -> dict:
+def _fit_figures(result) -> FitFigures:
+    """What the discovered terms change, over the base model they were found on: NRMSE over
+    every compared recording, over those that took no part in fitting (selection and
+    test), over the test split alone; the selection split's scores."""
     b, f = result.evaluations["base"], result.evaluations["final"]
-    out = {"nrmse_before": _r(b["all"].combined_nrmse()), "nrmse_after": _r(f["all"].combined_nrmse()),
-           "nrmse_by_signal_before": {k: _r(v) for k, v in b["all"].nrmse().items()},
-           "nrmse_by_signal_after": {k: _r(v) for k, v in f["all"].nrmse().items()},
-           "heldout_nrmse_before": _r(b["selection"].combined_nrmse()) if b["selection"] else None,
-           "heldout_nrmse_after": _r(f["selection"].combined_nrmse()) if f["selection"] else None,
-           "heldout_score_before": _r(b["selection"].score) if b["selection"] else None,
-           "heldout_score_after": _r(f["selection"].score) if f["selection"] else None,
-           "test_nrmse_before": _r(b["test"].combined_nrmse()) if b["test"] else None,
-           "test_nrmse_after": _r(f["test"].combined_nrmse()) if f["test"] else None}
-    return out
+
+    def combined(ev):
+        return ev.combined_nrmse() if ev is not None and ev.blocks else None
+
+    return FitFigures(combined(b["all"]), combined(f["all"]), combined(b["heldout"]), combined(f["heldout"]),
+                      combined(b["test"]), combined(f["test"]), b["all"].nrmse(), f["all"].nrmse(),
+                      b["selection"].score, result.chosen.selection_score)
 
 
 def _evidence(result) -> str:
@@ -222,7 +217,7 @@ def _evidence(result) -> str:
     return "; ".join(parts)
 
 
-def entries(result) -> list[dict]:
+def entries(result) -> list[Discovered]:
     """docs/recordings.md `explanation[]` entries of the discovered terms (empty if none)."""
     if not result.found:
         return []
@@ -230,8 +225,17 @@ def entries(result) -> list[dict]:
     out = []
     fig = _fit_figures(result)
     evidence = _evidence(result)
-    resembles = result.resembles
     chosen = result.chosen
+    notes = ["values and intervals refitted on the fit and selection splits together" if result.final_fit is not None
+             else "the refit on fit + selection failed to simulate: values from the fit split"]
+    alts = ()
+    if result.equally_good:
+        first = len(result.base.all_terms())
+        alts = tuple({"terms": [t.expression() for t in j.spec.all_terms()[first:]],
+                      "ports": sorted({t.port for t in j.spec.all_terms()[first:]}),
+                      "selection_score": rounded(j.selection_score),
+                      "note": "as good on the selection recordings: these recordings cannot tell them apart"}
+                     for j in result.equally_good)
     for term, params, interval, stat, ok in _merge_pairs(result):
         u90 = result.sizes.get(term.variable, 0.0)
         extra = {}
@@ -243,34 +247,13 @@ def entries(result) -> list[dict]:
                 interval["frequency_hz"] = [params["frequency_hz"] - 1.96 * line["frequency_sd_hz"],
                                             params["frequency_hz"] + 1.96 * line["frequency_sd_hz"]]
         words = term_words(term, u90, p, merged_amplitude=params.get("amplitude"), **extra)
-        out.append({
-            "discovered": True,
-            "port": term.port,
-            "port_family": PORT_FAMILY[term.port],
-            "shape": shape_of(term, u90),
-            "term": term.expression(),
-            "variable": term.variable,
-            "kind": term.kind,
-            "words": words,
-            "params": {k: _r(v) for k, v in params.items()},
-            "interval95": {k: [_r(v[0]), _r(v[1])] for k, v in interval.items()},
-            "interval95_statistical": {k: [_r(v[0]), _r(v[1])] for k, v in stat.items()},
-            "identifiable": {k: bool(ok) for k in params},
-            "units": _units(term, params),
-            "evidence": evidence,
-            "fit": fig,
-            "resembles": resembles,
-            "judged": chosen.why,
-            "label": "discovered",
-        })
-    if result.equally_good:
-        alts = [{"terms": [t.expression() for t in j.spec.all_terms()[len(result.base.all_terms()):]],
-                 "ports": sorted({t.port for t in j.spec.all_terms()[len(result.base.all_terms()):]}),
-                 "heldout_score": _r(j.selection_score),
-                 "note": "as good on the held-out recordings: these recordings cannot tell them apart"}
-                for j in result.equally_good]
-        for e in out:
-            e["equally_good"] = alts
+        out.append(Discovered(
+            port=term.port, port_family=PORT_FAMILY[term.port], shape=shape_of(term, u90), term=term.expression(),
+            variable=term.variable, term_kind=term.kind, words=words, params=dict(params),
+            interval95={k: (v[0], v[1]) for k, v in interval.items()},
+            interval95_statistical={k: (v[0], v[1]) for k, v in stat.items()},
+            identifiable={k: bool(ok) for k in params}, units=_units(term, params), evidence=evidence, fit=fig,
+            judged=chosen.why, resembles=tuple(result.resembles), equally_good=alts, notes=tuple(notes)))
     return out
 
 
@@ -303,20 +286,24 @@ def summary(result) -> dict:
         "found": result.found,
         "note": result.note,
         "ports": result.ports,
-        "residual_energy": {f"{s} ({e})": _r(v, 3) for (s, e), v in result.energy.items()},
+        "residual_energy": {f"{s} ({e})": rounded(v, 3) for (s, e), v in result.energy.items()},
         "library_size": result.library_size,
-        "lines": [{k: (_r(v) if isinstance(v, float) else v) for k, v in ln.items()} for ln in result.lines],
+        "lines": [{k: (rounded(v) if isinstance(v, float) else v) for k, v in ln.items()} for ln in result.lines],
         "candidate_models": result.models,
         "judged": [{"terms": [t.expression() for t in (j.spec.all_terms()[first:] if j.spec else ())],
                     "ports": j.port, "origin": j.origin, "parameters": j.n_params,
-                    "fit_score": _r(j.fit_score), "heldout_score_before": _r(j.selection_base),
-                    "heldout_score": _r(j.selection_score), "accepted": j.accepted, "why": j.why}
+                    "fit_score": rounded(j.fit_score), "selection_score_before": rounded(j.selection_base),
+                    "selection_score": rounded(j.selection_score), "accepted": j.accepted, "why": j.why}
                    for j in result.judged],
         "splits": {"fit": result.split_names["fit"], "selection": result.split_names["selection"],
-                   "test": result.split_names["test"]},
-        "remaining": result.remaining,
+                   "test": result.split_names["test"],
+                   "note": "the engine's own splits: the terms are fitted on `fit`, chosen on `selection` and only "
+                           "reported on `test`; the chosen model's values are refitted on fit and selection"},
+        "remaining": [s.to_json() for s in result.remaining],
         "rollouts": result.rollouts,
-        "wall_s": _r(result.wall_s, 3),
+        "simulated_steps": result.steps,
+        "wall_s": rounded(result.wall_s, 3),
+        "cpu_s": rounded(result.cpu_s, 3),
     }
     if result.found:
         out["model_file"] = model_file(result)
@@ -330,7 +317,7 @@ def model_file(result) -> dict:
     terms = []
     for term, params, interval, _stat, _ok in _merge_pairs(result):
         d = term.to_dict()
-        d["interval95"] = {k: [_r(v[0]), _r(v[1])] for k, v in interval.items()}
+        d["interval95"] = {k: [rounded(v[0]), rounded(v[1])] for k, v in interval.items()}
         d["words"] = term_words(term, result.sizes.get(term.variable, 0.0), result.base.params,
                                 merged_amplitude=params.get("amplitude"))
         if term.variable == "time":
