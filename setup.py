@@ -33,7 +33,7 @@ setup(
     ext_modules=[
         Extension(
             "valve2d.sim._valve_native",
-            sources=["sim/native/valve_laws.c", "sim/native/valve_plugin.c"],
+            sources=["sim/native/valve_laws.c", "sim/native/valve_step.c", "sim/native/valve_plugin.c"],
             include_dirs=["sim/native"],
             extra_compile_args=["-O2", "-std=c11", "-D_DEFAULT_SOURCE"],
         )

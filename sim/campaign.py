@@ -36,7 +36,7 @@ import numpy as np
 from .commands import Chirp, Sine, Step
 from .effects import Effect, effects_from_list
 from .errors import NumericalInstability, Valve2dError
-from .model import DEFAULT_TIMESTEP_S, physics_setup, stability_limit, stiffest_oil_column
+from .model import default_timestep, physics_setup
 from .parameters import PAPER, ValveParameters
 from .recording import write_recording
 from .simulate import Run, SimulationResult, simulate_batch
@@ -109,24 +109,15 @@ def true_parameters(params: ValveParameters, recalibration: dict | None) -> Valv
 
 
 def stable_timestep(params: ValveParameters, effects=(), sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ) -> float:
-    """Integration step for a truth run: the default 25 us when the valve allows it,
-    else the largest 1/(k*sample_rate) that does.
-
-    With `oil_compressibility` the oil column is a spring of stiffness
-    bulk_modulus*A_L^2/V, stiffest when the controlled chamber is smallest,
-    V = A_L*(L_V - x_max), x_max = R*tan(beta)*N_0*dtheta (times 1.2 for
-    overshoot; model.stiffest_oil_column). The step is chosen so that
-    omega_oil*dt <= 0.5 (accuracy, not only stability)."""
-    setup = physics_setup(params, tuple(effects), "digital")
-    limit, _ = stability_limit(setup)
-    p = setup.params
-    if setup.numerics["oil_compressible"] > 0.5:
-        omega_oil = stiffest_oil_column(p, overshoot=1.2)
-        limit = min(limit, 0.5 / omega_oil / 0.9)
-    dt = min(DEFAULT_TIMESTEP_S, p.T / 2)
-    if dt < 0.9 * limit:
+    """Integration step for a truth run: the simulator's own choice (model.default_timestep:
+    the certified 50 us, or finer to resolve a compressible oil column) when the sampling
+    grid holds it, else the largest 1/(k*sample_rate) below it, so that the recording's
+    samples fall on the simulation's steps."""
+    dt = default_timestep(physics_setup(params, tuple(effects), "digital"))
+    ratio = 1.0 / (sample_rate_hz * dt)
+    if abs(ratio - round(ratio)) <= 1e-9 * ratio and round(ratio) >= 1:
         return dt
-    k = math.ceil(1.0 / (sample_rate_hz * 0.9 * limit))
+    k = math.ceil(1.0 / (sample_rate_hz * dt) - 1e-9)
     return 1.0 / (k * sample_rate_hz)
 
 

@@ -58,7 +58,7 @@ from valve2d.controllers.microstepping import RateLimitedMicrostepper
 from .commands import Sine, check_amplitude, check_frequency
 from .effects import Effect
 from .errors import Valve2dError
-from .model import DEFAULT_TIMESTEP_S, EXPERIMENTS
+from .model import EXPERIMENTS, default_timestep, physics_setup
 from .parameters import PAPER, ValveParameters
 from .progress import progress_bar
 from .simulate import Run, simulate_batch
@@ -280,7 +280,7 @@ def default_frequencies(params: ValveParameters = PAPER, points: int = DEFAULT_P
     return log_frequencies(params, points, DEFAULT_F_MIN_HZ, DEFAULT_F_MAX_NYQUIST_FRACTION)
 
 
-def _validated(params, amplitudes, freqs_hz, experiment, dt):
+def _validated(params, effects, amplitudes, freqs_hz, experiment, dt):
     if experiment not in EXPERIMENTS:
         raise Valve2dError(f"unknown experiment '{experiment}' (known: {', '.join(EXPERIMENTS)})")
     amps = []
@@ -302,7 +302,7 @@ def _validated(params, amplitudes, freqs_hz, experiment, dt):
         raise Valve2dError("empty sweep: no amplitudes given")
     if not freqs:
         raise Valve2dError("empty sweep: no frequencies given")
-    h = DEFAULT_TIMESTEP_S if dt is None else float(dt)
+    h = default_timestep(physics_setup(params, tuple(effects), experiment)) if dt is None else float(dt)
     if not (math.isfinite(h) and h > 0):
         raise Valve2dError(f"--dt = {dt} s must be a positive number")
     ratio = params.T / h
@@ -370,7 +370,7 @@ def plan_runs(params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (),
               mode: str = "pwm", dt: float | None = None):
     """The validated runs of a sweep: (runs, [(amplitude_frac, Dwell)], dt)."""
     freqs_hz = default_frequencies(params) if freqs_hz is None else freqs_hz
-    amps, freqs, h = _validated(params, amplitudes, freqs_hz, experiment, dt)
+    amps, freqs, h = _validated(params, effects, amplitudes, freqs_hz, experiment, dt)
     stroke = params.full_stroke
     settle = settle_time(params, experiment)
     runs, meta = [], []
@@ -430,7 +430,7 @@ def sweep(params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (),
     mode : {"pwm", "smooth"}
         Controller field realisation (``digital`` only).
     dt : float, optional
-        Integration timestep [s]; must divide T. Default 25 us.
+        Integration timestep [s]; must divide T. Default: model.default_timestep (50 us).
     progress : bool
         Show a tqdm progress bar (one tick per run).
     nthread : int, optional

@@ -139,6 +139,28 @@ def phase_currents(tau_e: float, h: float, command, emf, now) -> tuple[tuple, tu
     return tuple(nxt), tuple(mean)
 
 
+def phase_current_hat_means(breakpoints, angles, Z: int, tau_e: float, rest, centres,
+                            half_width: float) -> np.ndarray:
+    """The drive's normalised phase currents (i_A, i_B) and the field angle theta_m, each
+    averaged with the hat weight (w - |t - c|)/w^2 over [c - w, c + w] for every centre c
+    (the leapfrog step's input, docs/physics.md 8). The field is piecewise constant
+    (angles[j] on [breakpoints[j], breakpoints[j+1])); the currents are the ideal drive's
+    (cos, sin)(Z theta_m) for tau_e = 0, else the coil_lag law i' = (i_cmd - i)/tau_e
+    integrated exactly from `rest` at t = 0 (and `rest` before). Returns (n, 3)."""
+    bp = np.ascontiguousarray(breakpoints, dtype=float)
+    ang = np.ascontiguousarray(angles, dtype=float)
+    c = np.ascontiguousarray(centres, dtype=float)
+    if len(bp) != len(ang) + 1:
+        raise ValueError("phase_current_hat_means: one more breakpoint than angles needed")
+    out = np.empty((len(c), 3))
+    ptr = ctypes.POINTER(ctypes.c_double)
+    rest_arr = (ctypes.c_double * 2)(*rest)
+    library().v2d_phasor_hat_means(bp.ctypes.data_as(ptr), ang.ctypes.data_as(ptr), len(ang), int(Z),
+                                   float(tau_e), rest_arr, c.ctypes.data_as(ptr), len(c),
+                                   float(half_width), out.ctypes.data_as(ptr))
+    return out
+
+
 def back_emf(emf_gain: float, Z: int, rotor_angle: float, rotor_velocity: float) -> tuple[float, float]:
     """voltage_drive's loop 3: g = emf_gain theta_r' (sin(Z theta_r), -cos(Z theta_r)),
     emf_gain = K_b^2/(L_ph T_m) [1/rad]."""

@@ -7,6 +7,7 @@ numerics). The XML text is never edited.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import threading
@@ -22,7 +23,7 @@ from .native import library
 from .parameters import ValveParameters
 
 EXPERIMENTS = ("digital", "valve")
-DEFAULT_TIMESTEP_S = 25e-6   # certified by benchmarks/convergence.py (README table)
+DEFAULT_TIMESTEP_S = 50e-6   # certified against tests/oracle.py by benchmarks/accuracy_benchmark.py
 
 
 def model_path(name: str = "scene.xml") -> str:
@@ -122,6 +123,8 @@ def physics_setup(params: ValveParameters, effects: tuple[Effect, ...] = (),
         "cavitation": 1.0 if "cavitation" in eff else 0.0,
         "p_v": p_v,
         "backlash_half": 0.5 * eff.get("coupling_backlash", {}).get("b_l", 0.0),
+        "k_t": p.k_t, "c_t": p.c_t, "B_r": p.B_r, "B_s": p.B_s,
+        "substeps": 1.0,   # set by build_model for its timestep (rotation_substeps)
     }
     sensor = {"tau_x": 0.0, "tau_theta": 0.0, "k_x": 1.0, "k_theta": 1.0, "f_x": 0.0, "f_theta": 0.0}
     sensor.update(eff.get("sensor_delay", {}))
@@ -150,18 +153,16 @@ def stability_limit(setup: PhysicsSetup) -> tuple[float, str]:
     """Largest stable timestep [s] of the semi-implicit scheme and the mode that sets it.
 
     The velocity-stiff parts (hydraulic damping, frictions, viscous terms) are
-    implicit; what stays explicit are position-stiff oscillators, stable for
-    omega*h < 2 (symplectic Euler), and the valve's first-order position loop,
-    taken as h < tau_v.
+    implicit and the coupling's torsion is integrated by Gautschi's method (stable at any
+    step, valve_step.h); what stays explicit are the stepper's magnetic stiffness and the
+    oil column, stable for omega*h < 2 (symplectic Euler), and the valve's first-order
+    position loop, taken as h < tau_v.
     """
     from .laws import valve_time_constant
 
     p, n = setup.params, setup.numerics
     k_mag = p.T_m * p.Z + 4 * p.Z * n["T_d"]
-    modes = {
-        "stepper magnetic stiffness": math.sqrt(k_mag / p.J_g),
-        "coupling torsion": coupling_torsion_frequency(p),
-    }
+    modes = {"stepper magnetic stiffness": math.sqrt(k_mag / p.J_g)}
     if n["oil_compressible"] > 0.5:
         modes["oil column at the smallest chamber"] = stiffest_oil_column(p)
     name, omega = max(modes.items(), key=lambda kv: kv[1])
@@ -220,25 +221,45 @@ def coupling_torsion_frequency(p: ValveParameters) -> float:
 
 
 def default_timestep(setup: PhysicsSetup) -> float:
-    """The certified DEFAULT_TIMESTEP_S, or the largest T/n that resolves a stiff oscillator
-    an effect rings, omega dt <= 0.2:
-    - oil_compressibility: the oil column at the smallest chamber (the semi-implicit
-      update is only first-order accurate; measured: at omega_h dt = 0.84 the x error
-      exceeds the effect itself);
-    - coupling_backlash: the coupling's torsion, struck at every crossing of the play
-      (measured on a 25 % step with b_l = 1.7 mrad: 2.1 % NRMSE on theta at 25 us,
-      omega dt = 0.43; 0.38 % at 12.5 us)."""
-    dt = DEFAULT_TIMESTEP_S
-    omega = 0.0
+    """The step every caller takes when none is given: the certified DEFAULT_TIMESTEP_S as
+    the largest T/n (n >= 2) not above it (so that it divides the controller's sample
+    period), or with oil_compressibility the largest T/n that resolves the oil column at
+    the smallest chamber, omega_h dt <= 0.2 (the slide's implicit step is only first-order
+    accurate there; measured: at omega_h dt = 0.84 the x error exceeds the effect itself),
+    and always within 0.9 of the stability limit (stability_limit: a valve far from the
+    default set, e.g. a voltage_drive with a tiny inductance). The effects whose rotation
+    needs a finer step (frictions on the spool, backlash) get substeps of the rotation
+    instead (rotation_substeps)."""
+    T = setup.params.T
+    wanted = DEFAULT_TIMESTEP_S
     if setup.numerics["oil_compressible"] > 0.5:
-        omega = stiffest_oil_column(setup.params)
+        wanted = min(wanted, _RUNG_MODE_ACCURACY / stiffest_oil_column(setup.params))
+    wanted = min(wanted, 0.9 * stability_limit(setup)[0])   # an unusual valve's stiff mode
+    if setup.backlash > 0.0:   # at most MAX_SUBSTEPS substeps of the rotation (a stiff coupling)
+        wanted = min(wanted, MAX_SUBSTEPS * _RUNG_MODE_ACCURACY / coupling_torsion_frequency(setup.params))
+    return T / max(2, math.ceil(T / wanted - 1e-9))
+
+
+FRICTION_SUBSTEP_S = 25e-6   # largest substep of the rotation with a spool friction on (measured)
+MAX_SUBSTEPS = 16            # the MJCF's userdata holds the inputs of this many
+
+
+def rotation_substeps(setup: PhysicsSetup, dt: float) -> int:
+    """How many substeps the plugin takes of the rotation per step dt (docs/physics.md 8): one,
+    or more for the effects whose rotation needs a finer step than the rest of the valve:
+    - a friction on the spool rotation (rotary_friction, breakaway_friction): substeps of at
+      most FRICTION_SUBSTEP_S (measured: a 16 mN m rotary friction under PWM is 0.61 % off
+      the oracle in one 50 us step, 0.18 % in two);
+    - coupling_backlash: the coupling's torsion, struck at every crossing of the play, resolved
+      to omega h_s <= 0.2 (measured on a 25 % step with b_l = 0.5 deg: 3.2 % NRMSE on theta
+      at 50 us, 0.10 % at 11.6 us)."""
+    n = setup.numerics
+    count = 1
+    if n["T_f"] > 0.0 or n["breakaway_T_s"] > 0.0:
+        count = math.ceil(dt / FRICTION_SUBSTEP_S - 1e-9)
     if setup.backlash > 0.0:
-        omega = max(omega, coupling_torsion_frequency(setup.params))
-    if omega > 0.0:
-        wanted = _RUNG_MODE_ACCURACY / omega
-        if wanted < dt:
-            dt = setup.params.T / math.ceil(setup.params.T / wanted)
-    return dt
+        count = max(count, math.ceil(dt * coupling_torsion_frequency(setup.params) / _RUNG_MODE_ACCURACY - 1e-9))
+    return max(1, count)
 
 
 _BUILT: dict = {}
@@ -288,20 +309,21 @@ def _build_model(params, effects, experiment, dt, scene):
     m.body_mass[spool] = p.m_s
     m.jnt_stiffness[m.joint("spool_slide").id] = p.k_a
     m.dof_damping[m.joint("spool_slide").dofadr[0]] = p.b_x
-    # trapezoidal damping: half implicit here, half explicit in the plugin
-    m.dof_damping[m.joint("rotor").dofadr[0]] = 0.5 * p.B_r
-    m.dof_damping[m.joint("spool_rotation").dofadr[0]] = 0.5 * p.B_s
+    # the plugin integrates the rotation itself (docs/physics.md 8): no MuJoCo force there
+    m.dof_damping[m.joint("rotor").dofadr[0]] = 0.0
+    m.dof_damping[m.joint("spool_rotation").dofadr[0]] = 0.0
     coupling = m.tendon("coupling").id
-    m.tendon_stiffness[coupling] = p.k_t
-    m.tendon_damping[coupling] = 0.5 * p.c_t   # trapezoidal, as above
-    if setup.backlash > 0.0:
-        # coupling_backlash: the tendon's own spring dead band, k_t dz(theta_r - theta, b_l/2)
-        m.tendon_lengthspring[coupling] = (-0.5 * setup.backlash, 0.5 * setup.backlash)
-    for name, value in setup.numerics.items():
+    m.tendon_stiffness[coupling] = 0.0
+    m.tendon_damping[coupling] = 0.0
+    substeps = rotation_substeps(setup, dt)
+    if substeps > MAX_SUBSTEPS:
+        raise Valve2dError(f"--dt = {dt:g} s is too large for the effects on: the rotation needs substeps of at "
+                           f"most {dt / substeps:.3g} s and the plugin takes at most {MAX_SUBSTEPS} a step "
+                           f"(use --dt <= {MAX_SUBSTEPS * dt / substeps:.3g} s)")
+    numerics = dict(setup.numerics, substeps=float(substeps))
+    setup = dataclasses.replace(setup, numerics=numerics)
+    for name, value in numerics.items():
         m.numeric(f"valve2d/{name}").data[0] = value
-    # the implicit-friction helper actuator (group 3) is only needed with a spool friction
-    frictions = setup.numerics["T_f"] > 0 or setup.numerics["breakaway_T_s"] > 0
-    m.opt.disableactuator = 0 if frictions else (1 << 3)
     # recompute the model's derived constants from the new inertias (measured: without
     # this MuJoCo 4.0.1 keeps the compiled J_r in the mass matrix)
     mujoco.mj_setConst(m, scratch_data(m)[0])
@@ -310,9 +332,10 @@ def _build_model(params, effects, experiment, dt, scene):
 
 def plugin_state_layout() -> dict[str, int]:
     """Offsets of the plugin's state slots (mirrors the enum in valve_plugin.c)."""
-    names = ["current_a", "current_b", "chamber_pressure", "slips", "tooth_offset",
-             "bridge_force", "stepper_torque", "unstable", "slide_velocity_change",
-             "cavity_volume", "cavity_volume_next", "emf_a", "emf_b", "jet_force"]
+    names = ["chamber_pressure", "slips", "tooth_offset", "bridge_force", "stepper_torque",
+             "unstable", "slide_velocity_change", "cavity_volume", "cavity_volume_next",
+             "emf_a", "emf_b", "emf_a_next", "emf_b_next", "jet_force", "rotor_velocity",
+             "spool_velocity", "rotor_velocity_next", "spool_velocity_next"]
     assert library().v2d_plugin_nstate() == len(names), "plugin state layout changed"
     return {n: i for i, n in enumerate(names)}
 
@@ -329,8 +352,9 @@ def state_offsets(m: mujoco.MjModel) -> dict[str, int]:
 
 def initial_state(m: mujoco.MjModel, rest=None) -> np.ndarray:
     """The FULLPHYSICS state of the valve at rest: at the null (mj_resetData) or, given a
-    `rest.RestState`, at that static equilibrium (docs/physics.md 7): angles, x, the chamber
-    pressure and the phase currents; the cavity closed."""
+    `rest.RestState`, at that static equilibrium (docs/physics.md 7): angles, x and the chamber
+    pressure; the cavity closed, the back-EMF part of the currents zero (the commanded part
+    starts at the rest phasor in the plugin's inputs, simulate._controls)."""
     d = scratch_data(m)[0]
     mujoco.mj_resetData(m, d)
     if rest is not None:
@@ -339,8 +363,6 @@ def initial_state(m: mujoco.MjModel, rest=None) -> np.ndarray:
             d.qpos[m.joint("rotor").qposadr[0]] = rest.rotor_angle
             d.qpos[m.joint("spool_rotation").qposadr[0]] = rest.spool_angle
         layout, base = plugin_state_layout(), m.plugin_stateadr[0]
-        d.plugin_state[base + layout["current_a"]] = rest.currents[0]
-        d.plugin_state[base + layout["current_b"]] = rest.currents[1]
         d.plugin_state[base + layout["chamber_pressure"]] = rest.chamber_pressure
     size = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     state = np.empty(size)

@@ -22,8 +22,9 @@ from valve2d.controllers.microstepping import RateLimitedMicrostepper
 
 from .effects import Effect
 from .errors import NumericalInstability, Valve2dError
+from .laws import phase_current_hat_means
 from .measurement import measured
-from .model import build_model, initial_state, plugin_state_layout, scratch_data, state_offsets
+from .model import MAX_SUBSTEPS, build_model, initial_state, plugin_state_layout, scratch_data, state_offsets
 from .parameters import PAPER, ValveParameters
 from .rest import rest_state
 
@@ -81,17 +82,25 @@ class SimulationResult:
 
 
 def _controls(run: Run, setup, n_steps: int, h: float) -> tuple[np.ndarray, object]:
+    """The plugin's inputs of every step (valve_plugin.c): the field angle's mean, the imposed
+    spool angle at mid-step (valve), and for each substep of the rotation the phase currents
+    hat-averaged over its window (laws.phase_current_hat_means)."""
     p = setup.params
-    centres = np.arange(n_steps) * h
-    ctrl = np.zeros((n_steps, 4))
+    substeps = int(setup.numerics["substeps"])
+    ctrl = np.zeros((n_steps, 2 + 2 * MAX_SUBSTEPS))
+    starts = np.arange(n_steps) * h
     if run.experiment == "valve":
-        ctrl[:, 0] = 1.0  # field held at 0: the stepper idles, the spool angle is imposed
-        ctrl[:, 3] = run.command(centres + 0.5 * h)
+        ctrl[:, 1] = run.command(starts + 0.5 * h)
         return ctrl, None
     controller = RateLimitedMicrostepper.from_parameters(p, run.mode)
     schedule = controller.schedule(run.command, run.duration + h, run.rest_command)
-    cos_m, sin_m, mean_angle = schedule.window_means(centres, h, p.Z)
-    ctrl[:, 0], ctrl[:, 1], ctrl[:, 2] = cos_m, sin_m, mean_angle
+    h_s = h / substeps
+    centres = (starts[:, None] + h_s * np.arange(substeps)[None, :]).ravel()
+    za = p.Z * run.rest_command
+    means = phase_current_hat_means(np.append(schedule.breakpoints, np.inf), schedule.values, p.Z,
+                                    setup.numerics["tau_e"], (math.cos(za), math.sin(za)), centres, h_s)
+    ctrl[:, 0] = means[::substeps, 2]
+    ctrl[:, 2:2 + 2 * substeps] = means[:, :2].reshape(n_steps, 2 * substeps)
     return ctrl, schedule
 
 

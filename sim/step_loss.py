@@ -52,7 +52,7 @@ from .commands import Sine, check_amplitude, check_frequency
 from .effects import Effect
 from .errors import Valve2dError
 from .frequency import _ladder, log_frequencies
-from .model import DEFAULT_TIMESTEP_S
+from .model import default_timestep, physics_setup
 from .parameters import PAPER, ValveParameters
 from .progress import progress_bar
 from .simulate import Run, simulate_batch
@@ -221,7 +221,7 @@ def plan_map(params: ValveParameters = PAPER, effects: tuple[Effect, ...] = (),
     if not amps or not freqs or not factors:
         what = "amplitudes" if not amps else "frequencies" if not freqs else "rate factors"
         raise Valve2dError(f"empty step-loss map: no {what} given")
-    h = DEFAULT_TIMESTEP_S if dt is None else float(dt)
+    h = default_timestep(physics_setup(params, tuple(effects), "digital")) if dt is None else float(dt)
     runs, meta = [], []
     for k in factors:
         try:
@@ -255,7 +255,7 @@ def step_loss_map(params: ValveParameters = PAPER, effects: tuple[Effect, ...] =
         Multipliers of theta_v (the rate limit theta_v/T scales with them).
     mode : {"pwm", "smooth"}
     dt : float, optional
-        Integration timestep [s] (default 25 us).
+        Integration timestep [s] (default: model.default_timestep, 50 us).
     progress : bool
         A progress bar on stderr (one tick per dwell).
     nthread : int, optional

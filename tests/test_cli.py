@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from valve2d.sim.cli import main
+from valve2d.sim.model import DEFAULT_TIMESTEP_S
 from valve2d.sim.recording import read_recording
 
 
@@ -31,7 +32,7 @@ def test_simulate_writes_recording_and_sidecar(tmp_path, capsys):
     assert run_cli("simulate", "--sine", "0.25", "150", "--duration", "0.02", "--out", str(out)) == 0
     rec = read_recording(out)
     assert rec.experiment == "digital"
-    assert np.isclose(rec.t[1] - rec.t[0], 25e-6)
+    assert np.isclose(rec.t[1] - rec.t[0], DEFAULT_TIMESTEP_S)
     side = json.loads(out.with_suffix(".json").read_text())
     assert side["params"]["J_g"] == 1.5e-6 and side["slips"] == 0
     for col in ("field_angle", "rotor_angle", "chamber_pressure", "slips", "command_angle"):
@@ -86,7 +87,8 @@ def test_bad_command_file(tmp_path, capsys, content, message):
     (["--effect", "rotary_friction"], "effect rotary_friction needs T_f"),
     (["--effect", "rotary_friction:T_x=1"], "unknown parameter 'T_x'"),
     (["--effect", "rotary_friction:T_f=-1"], "T_f = -1 N m is outside its physical range"),
-    (["--dt", "2e-4"], "is too large to be stable"),
+    # the oil column at 3e8 Pa needs dt < 13 us (the coupling's torsion, Gautschi-integrated, no limit)
+    (["--dt", "2e-4", "--effect", "oil_compressibility:bulk_modulus=3e8"], "is too large to be stable"),
     (["--dt", "-1"], "must be a positive number"),
     (["--param-set", "nope"], "invalid choice"),
 ])

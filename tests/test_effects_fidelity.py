@@ -1,7 +1,7 @@
 """The fidelity options of docs/physics.md 6.2 against the independent oracle, and their
 refusal of unphysical values.
 
-Each new effect alone, on a sine and a step at the default timestep, is compared with
+Each new effect alone, on a sine and a step at the certified timestep, is compared with
 tests/oracle.py (an implementation of docs/physics.md written without valve2d's laws,
 scipy LSODA at rtol 1e-9): NRMSE = RMS(sim - oracle)/RMS(oracle) within 0.5 %, and the
 error well below what the effect itself changes (so the effect is reproduced, not only
@@ -17,7 +17,7 @@ from oracle import Valve, nrmse, oracle_simulate
 from valve2d import PAPER, Effect, Run, Sine, Step, simulate, simulate_batch
 from valve2d.sim.cli import main
 from valve2d.sim.errors import Valve2dError
-from valve2d.sim.model import physics_setup
+from valve2d.sim.model import DEFAULT_TIMESTEP_S, physics_setup
 from valve2d.sim.rest import rest_state
 
 P = PAPER
@@ -62,46 +62,28 @@ def compare(r, base, command_id, effect, mode="pwm"):
                 f"{signal}: the effect's change off by {nrmse(sim_change, change):.3f} of its size"
 
 
-# the stop of the spool after a step under breakaway friction: where the speed crosses the
-# friction's steep low-speed zone within one step the linearised implicit friction misplaces the
-# stop (the mechanism of test_oracle.py's strict xfail for strong rotary friction)
-KNOWN_LIMITS = {
-    ("breakaway_friction", "step-25pct"): (
-        "at dt = 25 us the friction's stop after the step is misplaced: the effect's change is off "
-        "by 11.5 % of its size (NRMSE 0.18 %, within 0.5 %); converges: 1.4 % at 12.5 us, 0.4 % at 5 us"),
-}
-
-
-def _case_params():
-    for case in CASES:
-        for command_id in COMMANDS:
-            reason = KNOWN_LIMITS.get((case, command_id))
-            marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
-            yield pytest.param(case, command_id, marks=marks, id=f"{case}-{command_id}")
-
-
-@pytest.mark.parametrize("case, command_id", list(_case_params()))
+@pytest.mark.parametrize("case, command_id", [(c, k) for c in CASES for k in COMMANDS],
+                         ids=[f"{c}-{k}" for c in CASES for k in COMMANDS])
 def test_each_new_effect_alone_matches_the_oracle(case, command_id):
+    """At the certified step (breakaway friction's stop after the step included: the spool's
+    frictions are averaged over each substep's velocity ramp, docs/physics.md 8)."""
     effect = CASES[case]
     r, base = simulate_batch([Run(COMMANDS[command_id], DURATION_S, effects=(effect,)),
                               Run(COMMANDS[command_id], DURATION_S)])
-    assert r.dt == 25e-6 and r.slip_count == 0
+    assert r.dt == DEFAULT_TIMESTEP_S and r.slip_count == 0
     compare(r, base, command_id, effect)
 
 
-@pytest.mark.parametrize("b_l", [
-    pytest.param(0.1 * math.pi / 180, id="0.1deg", marks=pytest.mark.xfail(strict=True, reason=(
-        "in a 1.7 mrad play the spool rebounds several times after the step; at the default "
-        "11.6 us the effect's change is off by 15.5 % of its size (NRMSE 0.29 %, within 0.5 %); "
-        "first order: 5.4 % at 5.8 us, 1.9 % at 2.5 us, 0.7 % at 1 us"))),
-    pytest.param(0.5 * math.pi / 180, id="0.5deg")])
+@pytest.mark.parametrize("b_l", [0.1 * math.pi / 180, 0.5 * math.pi / 180], ids=["0.1deg", "0.5deg"])
 def test_backlash_step_matches_the_oracle(b_l):
-    """A step crosses the play once each way and settles: regular dynamics, compared trace by
-    trace at the default step (which resolves the coupling's torsion, omega dt <= 0.2)."""
+    """A step crosses the play once each way and settles (in the 0.1 deg play the spool rebounds
+    several times): regular dynamics, compared trace by trace at the certified step, whose rotation
+    substeps resolve the coupling's torsion (omega h_s <= 0.2; the kink of each crossing averaged
+    over the substep's hat window)."""
     effect = Effect("coupling_backlash", {"b_l": b_l})
     r, base = simulate_batch([Run(COMMANDS["step-25pct"], DURATION_S, effects=(effect,)),
-                              Run(COMMANDS["step-25pct"], DURATION_S, dt=11.627906976744186e-6)])
-    assert r.dt == pytest.approx(P.T / 43)
+                              Run(COMMANDS["step-25pct"], DURATION_S)])
+    assert r.dt == DEFAULT_TIMESTEP_S
     compare(r, base, "step-25pct", effect)
 
 
@@ -111,7 +93,7 @@ def test_backlash_sine_with_the_field_held_matches_the_oracle():
     effect = Effect("coupling_backlash", {"b_l": 0.5 * math.pi / 180})
     command = COMMANDS["sine-25pct-150Hz"]
     r, base = simulate_batch([Run(command, DURATION_S, effects=(effect,), mode="smooth"),
-                              Run(command, DURATION_S, mode="smooth", dt=P.T / 43)])
+                              Run(command, DURATION_S, mode="smooth")])
     compare(r, base, "sine-25pct-150Hz", effect, mode="smooth")
 
 
@@ -134,7 +116,7 @@ def test_backlash_pwm_sine_first_harmonic_matches_the_oracle():
     f, duration = 150.0, 0.04
     effect = Effect("coupling_backlash", {"b_l": 0.1 * math.pi / 180})
     command = Sine(0.25 * STROKE, f)
-    r, base = simulate_batch([Run(command, duration, effects=(effect,)), Run(command, duration, dt=P.T / 43)])
+    r, base = simulate_batch([Run(command, duration, effects=(effect,)), Run(command, duration)])
     o = oracle_simulate(P, command, duration, r.t, effects=(effect,))
     for signal in ("theta", "x"):
         h_sim, h_or = (first_harmonic(r.t, getattr(x, signal), f, 0.01) for x in (r, o))
@@ -147,8 +129,8 @@ def test_backlash_pwm_sine_first_harmonic_matches_the_oracle():
 
 
 def test_cavitation_on_an_abrupt_imposed_reversal_matches_the_oracle():
-    """The ~20 us suction through hole B needs a fine step to be resolved (at the default 25 us
-    the chamber pressure at the step ends never falls below 0.85 MPa): at 1 us the clamped
+    """The ~20 us suction through hole B needs a fine step to be resolved (at 25 us the chamber
+    pressure at the step ends never falls below 0.85 MPa): at 1 us the clamped
     pressure, the cavity and the spool's motion agree with the oracle."""
     command = lambda t: np.where(np.asarray(t, dtype=float) < 0.3e-3, STROKE, -STROKE)  # noqa: E731
     cav = (Effect("cavitation", {}),)

@@ -231,7 +231,7 @@ def test_video_into_a_missing_or_read_only_folder_is_refused_before_any_work(tmp
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--duration", "1e9"], r"--duration 1e\+09 s needs 4e\+13 integration steps at dt = 2\.5e-05 s: about "
+    (["--duration", "1e9"], r"--duration 1e\+09 s needs 2e\+13 integration steps at dt = 5e-05 s: about "
                             r"[\d.]+ PB of memory .* and [\d.]+ years of computing"),
     (["--dt", "-1e-5"], r"--dt = -1e-05 s must be a positive number"),
     (["--duration", "-2e-3"], r"--duration = -0\.002 s must be positive"),

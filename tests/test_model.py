@@ -5,6 +5,7 @@ The stepping is done twice: once with mujoco.mj_step on one MjData (userdata fed
 from the controller's field schedule, exactly as valve2d.sim.simulate feeds
 the rollout), so that data.warning can be read, and once through `simulate`.
 """
+import ctypes
 import math
 
 import mujoco
@@ -12,10 +13,10 @@ import numpy as np
 import pytest
 
 from valve2d import PAPER, Effect, Run, simulate
-from valve2d.controllers.microstepping import RateLimitedMicrostepper
 from valve2d.sim.commands import Sampled
 from valve2d.sim.model import build_model, initial_state
 from valve2d.sim.rest import rest_state
+from valve2d.sim.simulate import _controls
 
 P = PAPER
 DURATION_S = 1.0
@@ -52,19 +53,10 @@ def random_walk_command(seed: int, duration: float = DURATION_S) -> Sampled:
     return Sampled(t, u)
 
 
-def userdata_schedule(m, experiment, command, n_steps):
-    """The plugin inputs of every step (docs/physics.md 4, valve_plugin.c): window means of the
-    phase currents and the field angle, or the imposed spool angle at mid-step."""
-    h = m.opt.timestep
-    centres = np.arange(n_steps) * h
-    data = np.zeros((n_steps, 4))
-    if experiment == "valve":
-        data[:, 0] = 1.0
-        data[:, 3] = command(centres + 0.5 * h)
-        return data
-    schedule = RateLimitedMicrostepper.from_parameters(P).schedule(command, n_steps * h + h)
-    data[:, 0], data[:, 1], data[:, 2] = schedule.window_means(centres, h, P.Z)
-    return data
+def userdata_schedule(m, setup, experiment, command, n_steps):
+    """The plugin inputs of every step, as valve2d.sim.simulate feeds the rollout."""
+    run = Run(command, n_steps * m.opt.timestep, experiment=experiment)
+    return _controls(run, setup, n_steps, m.opt.timestep)[0]
 
 
 @pytest.mark.parametrize("effects", [(), MODEL_EFFECTS, FIDELITY_EFFECTS],
@@ -77,7 +69,7 @@ def test_model_steps_without_warnings(scene, experiment, effects):
     state = initial_state(m, rest_state(setup, experiment))
     mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     n_steps = int(round(DURATION_S / m.opt.timestep))
-    inputs = userdata_schedule(m, experiment, random_walk_command(seed=7 + scene), n_steps)
+    inputs = userdata_schedule(m, setup, experiment, random_walk_command(seed=7 + scene), n_steps)
     slide = m.joint("spool_slide").qposadr[0]
     x = np.empty(n_steps)
     for i in range(n_steps):
@@ -123,19 +115,29 @@ def test_plugin_state_layout_and_new_numerics():
         assert m.numeric(f"valve2d/{name}").data.shape == (1,)
 
 
-def test_backlash_is_the_coupling_tendons_dead_band():
+@pytest.mark.parametrize("phi", [-0.02, -0.005, 0.0, 0.003, 0.0051, 0.03])
+def test_backlash_spring_is_the_dead_zone(phi):
     """coupling_backlash replaces the coupling's spring by k_t dz(theta_r - theta, b_l/2)
-    (docs/physics.md 6.2): MuJoCo's tendon spring with a dead band, equal to the C law."""
+    (docs/physics.md 6.2), applied by the plugin's rotation step: from rest at a twist phi
+    (no damping, the field aligned with the rotor: no stepper torque) one step h (one substep)
+    moves the spool by h^2 k_t dz(phi) / (J_s (1 + a (1/J_r + 1/J_s))), a the twist's armature
+    (valve_step.h), the rotor by the opposite impulse, and nothing else acts on the rotation
+    (the compiled tendon carries no force)."""
     from valve2d.sim import laws
+    from valve2d.sim.native import library
 
-    b_l = 0.01
-    m, _ = build_model(P, (Effect("coupling_backlash", {"b_l": b_l}),))
+    b_l, h = 0.01, 10e-6
+    m, setup = build_model(P.replace(B_r=0.0, c_t=0.0), (Effect("coupling_backlash", {"b_l": b_l}),), dt=h)
+    assert setup.numerics["substeps"] == 1
+    assert m.tendon_stiffness[0] == m.tendon_damping[0] == 0.0
     d = mujoco.MjData(m)
-    rotor, spool = m.joint("rotor"), m.joint("spool_rotation")
-    for phi in (-0.02, -0.005, 0.0, 0.003, 0.0051, 0.03):
-        d.qpos[:] = 0.0
-        d.qpos[rotor.qposadr[0]] = phi
-        mujoco.mj_forward(m, d)
-        spring = P.k_t * laws.dead_zone(phi, 0.5 * b_l)
-        assert d.qfrc_passive[rotor.dofadr[0]] == pytest.approx(-spring, abs=1e-15)
-        assert d.qfrc_passive[spool.dofadr[0]] == pytest.approx(spring, abs=1e-15)
+    rotor, spool = m.joint("rotor").qposadr[0], m.joint("spool_rotation").qposadr[0]
+    d.qpos[rotor] = phi
+    d.userdata[2:4] = math.cos(P.Z * phi), math.sin(P.Z * phi)
+    mujoco.mj_step(m, d)
+    psi = ctypes.c_double()
+    armature = library().v2d_twist_armature(P.k_t, P.J_r, P.J_s, h, ctypes.byref(psi))
+    share = 1.0 + armature * (1.0 / P.J_r + 1.0 / P.J_s)
+    spring = P.k_t * laws.dead_zone(phi, 0.5 * b_l)
+    assert d.qpos[spool] == pytest.approx(h * h * spring / (P.J_s * share), rel=1e-9, abs=1e-300)
+    assert d.qpos[rotor] - phi == pytest.approx(-h * h * spring / (P.J_r * share), rel=1e-9, abs=1e-300)

@@ -107,12 +107,10 @@ EFFECT_CASES = {
                             2.5e-6, ("x",)),
     "valve_experiment": (None, "valve", SINE, 0.02, None, ()),
     "smooth_mode": ("smooth", "digital", SINE, 0.02, None, ()),
-    "strong_rotary_friction_pwm": pytest.param(
-        Effect("rotary_friction", {"T_f": 0.02}), "digital", Sine(0.25 * STROKE, 10.0), 0.03, None, ("theta", "x"),
-        marks=pytest.mark.xfail(strict=True, reason=(
-            "at dt = 25 us the PWM dither reverses the spool speed within each step and the "
-            "regularised Coulomb torque is not resolved: theta NRMSE 1.2 % against an effect of "
-            "3.2 %; converges (0.35 % at 12.5 us, 0.04 % at 2.5 us)"))),
+    # the PWM dither reverses the spool's speed within a step: its friction is averaged over each
+    # substep's velocity ramp (docs/physics.md 8)
+    "strong_rotary_friction_pwm": (Effect("rotary_friction", {"T_f": 0.02}), "digital", Sine(0.25 * STROKE, 10.0),
+                                   0.03, None, ("theta", "x")),
 }
 
 

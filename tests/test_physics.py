@@ -227,7 +227,7 @@ def test_pwm_schedule_realises_the_fractional_command():
 def test_pwm_averaging_converges_in_the_timestep():
     command = Sine(0.25 * STROKE, 150.0)
     coarse, fine = simulate_batch([Run(command, duration=0.04),
-                                   Run(command, duration=0.04, dt=2.5e-6)])
+                                   Run(command, duration=0.04, dt=5e-6)])
     assert coarse.dt == pytest.approx(10 * fine.dt)
     assert nrmse(coarse.theta, fine.theta[::10]) < 0.005
     assert nrmse(coarse.x, fine.x[::10]) < 0.005
@@ -698,9 +698,10 @@ def test_coupling_backlash_is_a_dead_band_of_width_b_l_between_rotor_and_spool()
 def test_sensor_lowpass_bode_point(corner):
     """At its corner the first-order sensor gives gain 1/sqrt(2) and -45 deg (docs/physics.md
     6.2), on the valve experiment where the true theta is the imposed sine. The filter is exact
-    for the signal linear between samples, whose first harmonic is sinc^2(pi f h) of the sine's."""
+    for the signal linear between samples, whose first harmonic is sinc^2(pi f h) of the sine's
+    (to 1e-5 at h = 25 us; the images of the interpolation alias back at larger steps)."""
     command = Sine(0.1 * STROKE, corner)
-    r = simulate(Run(command, 0.05, experiment="valve",
+    r = simulate(Run(command, 0.05, experiment="valve", dt=25e-6,
                      effects=(Effect("sensor_lowpass", {"f_theta": corner, "f_x": corner}),)))
     m = whole_periods(r.t, corner, 0.02)
     a_true, ph_true = phasor(r.t[m], r.theta_true[m], corner)
@@ -724,7 +725,7 @@ def test_sensor_lowpass_starts_at_the_rest_value_and_composes_with_delay_and_gai
         Effect("sensor_gain", {"k_theta": k})))])
     # y_f' = 2 pi f (y - y_f), y linear between samples, integrated tightly here
     y = lambda t: np.interp(t, base.t, base.theta_true)  # noqa: E731
-    sol = solve_ivp(lambda t, z: [2 * math.pi * f * (y(t) - z[0])], (0, 0.01), [0.0], max_step=base.dt / 4,
+    sol = solve_ivp(lambda t, z: [2 * math.pi * f * (y(t) - z[0])], (0, 0.01), [0.0], max_step=base.dt / 20,
                     rtol=1e-11, atol=1e-16, dense_output=True)
     expected = k * np.where(base.t >= tau, sol.sol(np.clip(base.t - tau, 0, None))[0], 0.0)
     np.testing.assert_allclose(r.theta, expected, rtol=0, atol=1e-8 * STROKE)

@@ -8,8 +8,9 @@
     <!-- one axis, no contacts, limits or equality constraints -->
     <flag contact="disable" constraint="disable"/>
   </option>
-  <!-- userdata: phase_current_a, phase_current_b, field_angle, imposed_spool_angle -->
-  <size nuserdata="4"/>
+  <!-- userdata: field_angle, imposed_spool_angle, then (phase_current_a, phase_current_b) of
+       each of up to 16 substeps of the rotation (valve_plugin.c) -->
+  <size nuserdata="34"/>
 
   <extension>
     <plugin plugin="valve2d.valve">
@@ -48,6 +49,12 @@
     <numeric name="valve2d/cavitation" data="0"/>
     <numeric name="valve2d/p_v" data="-1e5"/>
     <numeric name="valve2d/backlash_half" data="0"/>
+    <!-- the rotation's coupling and dampings (applied by the plugin) and its substep count -->
+    <numeric name="valve2d/k_t" data="100"/>
+    <numeric name="valve2d/c_t" data="1e-4"/>
+    <numeric name="valve2d/B_r" data="2.57e-3"/>
+    <numeric name="valve2d/B_s" data="0"/>
+    <numeric name="valve2d/substeps" data="1"/>
   </custom>
 
   <asset>
@@ -104,7 +111,9 @@
   </worldbody>
 
   <tendon>
-    <!-- elastic coupling: torsion spring k_t and damping c_t on theta_r - theta -->
+    <!-- elastic coupling: torsion spring k_t and damping c_t on theta_r - theta. The valve2d
+         plugin applies it (and every other torque on the rotation) in its own step: the
+         compiled model's tendon carries no force (valve2d.sim.model) -->
     <fixed name="coupling" stiffness="100" damping="1e-4" springlength="0">
       <joint joint="rotor" coef="1"/>
       <joint joint="spool_rotation" coef="-1"/>
@@ -116,11 +125,5 @@
     <plugin name="bridge" joint="spool_slide" plugin="valve2d.valve" instance="valve"/>
     <plugin name="spool_torque" joint="spool_rotation" plugin="valve2d.valve"
             instance="valve"/>
-    <!-- numerics only: the plugin writes the exact local velocity slope of the spool's
-         regularised Coulomb friction into this ctrl so implicitfast treats it
-         implicitly; the plugin adds slope*qvel back. Group 3 is disabled (skipped)
-         while rotary_friction is off. -->
-    <general name="spool_rotation_damping" joint="spool_rotation" gaintype="affine"
-             gainprm="0 0 -1" ctrllimited="false" group="3"/>
   </actuator>
 </mujoco>

@@ -394,6 +394,23 @@ double v2d_breakaway_friction(double T_s, double T_f, double w_s, double w,
   return -(a * g * u + T_f * t);
 }
 
+/* ln cosh(x) without overflow: |x| + log1p(exp(-2|x|)) - ln 2 */
+static double log_cosh(double x) {
+  double a = fabs(x);
+  return a + log1p(exp(-2.0 * a)) - M_LN2;
+}
+
+double v2d_coulomb_work(double F, double w, double v_scale) {
+  return -F * v_scale * log_cosh(w / v_scale);
+}
+
+double v2d_breakaway_friction_work(double T_s, double T_f, double w_s, double w) {
+  static const double kCoulomb = 14.142135623730951;   /* 10 sqrt(2) */
+  double u = w / w_s;
+  return sqrt(2.0 * M_E) * (T_s - T_f) * 0.5 * w_s * exp(-u * u) -
+         T_f * (w_s / kCoulomb) * log_cosh(kCoulomb * u);
+}
+
 double v2d_dead_zone(double phi, double a) {
   if (phi > a) return phi - a;
   if (phi < -a) return phi + a;
@@ -411,6 +428,22 @@ double v2d_dead_zone_kink_correction(double phi0, double dphi, double a) {
   int crosses = (lo < a && hi > a) || (lo < -a && hi > -a);
   if (!crosses) return 0.0;
   double mean = (dead_zone_integral(hi, a) - dead_zone_integral(lo, a)) / (hi - lo);
+  return mean - v2d_dead_zone(phi0, a);
+}
+
+/* second antiderivative of dz(., a), zero on the dead band */
+static double dead_zone_integral2(double phi, double a) {
+  double d = v2d_dead_zone(phi, a);
+  return d * d * d / 6.0;
+}
+
+double v2d_dead_zone_hat_correction(double phi0, double dphi, double a) {
+  double d = fabs(dphi), lo = phi0 - d, hi = phi0 + d;
+  int crosses = (lo < a && hi > a) || (lo < -a && hi > -a);
+  if (!crosses) return 0.0;
+  /* <f(phi0 + s d)>_hat = (F2(phi0 + d) - 2 F2(phi0) + F2(phi0 - d)) / d^2, F2'' = f */
+  double mean = (dead_zone_integral2(hi, a) - 2.0 * dead_zone_integral2(phi0, a) +
+                 dead_zone_integral2(lo, a)) / (d * d);
   return mean - v2d_dead_zone(phi0, a);
 }
 

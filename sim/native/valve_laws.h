@@ -154,6 +154,16 @@ double v2d_coulomb(double F, double v, double v_scale, double* slope);
 double v2d_breakaway_friction(double T_s, double T_f, double w_s, double w,
                               double* slope);
 
+/* The frictions' work per angle, W(w) = integral_0^w T(u) du (W' = T), used to average
+ * a friction over a step's velocity ramp (docs/physics.md 8):
+ *   rotary/spool Coulomb:  W = -F v_scale ln cosh(w / v_scale)
+ *   breakaway_friction:    W = sqrt(2 e) (T_s - T_f) (w_s/2) exp(-(w/w_s)^2)
+ *                              - T_f (w_s / (10 sqrt 2)) ln cosh(10 sqrt(2) w / w_s)
+ * (W(0) = 0 for the Coulomb law; the breakaway W has the constant of its Gaussian,
+ * irrelevant in a difference). */
+double v2d_coulomb_work(double F, double w, double v_scale);
+double v2d_breakaway_friction_work(double T_s, double T_f, double w_s, double w);
+
 /* Dead zone of half-width a, coupling_backlash (docs/physics.md 6.2):
  *   dz(phi, a) = phi - a (phi > a), 0 (|phi| <= a), phi + a (phi < -a).
  * The coupling's spring torque is k_t dz(theta_r - theta, b_l/2). */
@@ -169,6 +179,14 @@ double v2d_dead_zone(double phi, double a);
  * the impulse of a step that crosses an edge exact for that motion and leaves every
  * other step to the integrator. */
 double v2d_dead_zone_kink_correction(double phi0, double dphi, double a);
+
+/* The same kink's correction for the leapfrog reading of the step (docs/physics.md 8):
+ * a force evaluated at phi0 moves the positions as the hat-weighted mean over
+ * [t - h, t + h] (weight 1 - |s|, s in [-1, 1]); with the twist moving by dphi per
+ * step,
+ *   <dz(phi0 + s dphi)>_hat - dz(phi0),
+ * zero unless an edge +-a lies within phi0 +- |dphi|. */
+double v2d_dead_zone_hat_correction(double phi0, double dphi, double a);
 
 /* Laminar annulus leak and Couette shear of the land's oil film,
  * clearance_geometry (docs/physics.md 6.2; Merritt 4-5):

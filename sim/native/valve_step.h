@@ -1,0 +1,120 @@
+/* One integration step of the 2D digital servo valve: the numerics (not the
+ * physics) of docs/physics.md section 8, shared by the MuJoCo actuator plugin
+ * (valve_plugin.c) and the plain fixed-step C integrator (v2d_fixed_step_run,
+ * the benchmarks' engine-free peer).
+ *
+ * The physics laws called here are those of valve_laws.c. The state follows
+ * MuJoCo's semi-implicit Euler: positions q at t_n and, for each joint, the
+ * velocity v_{n+1/2} over the step, so that q_{n+1} = q_n + h v_{n+1/2}: the
+ * Stormer-Verlet (leapfrog) reading, in which a force evaluated at q_n stands
+ * for the step's window [t_n - h/2, t_n + h/2] of velocity change and for the
+ * window [t_n - h, t_n + h] (hat-weighted) of position change.
+ */
+#ifndef VALVE2D_VALVE_STEP_H_
+#define VALVE2D_VALVE_STEP_H_
+
+#include "valve_laws.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* The rotor-coupling-spool chain (docs/physics.md sections 2 and 6). */
+typedef struct {
+  double J_r, J_s;        /* rotor and spool inertias [kg m^2] */
+  double k_t, c_t;        /* coupling stiffness [N m/rad] and damping [N m s/rad] */
+  double B_r, B_s;        /* rotor and spool viscous dampings [N m s/rad] */
+  double half_play;       /* coupling_backlash: b_l/2 [rad] (0: none) */
+  double T_m;             /* holding torque [N m] */
+  int Z;                  /* rotor teeth */
+  double T_d;             /* detent_torque [N m] */
+  double T_L;             /* load_torque [N m] */
+  double T_f;             /* rotary_friction [N m] */
+  double T_s, T_bf, w_s;  /* breakaway_friction: T_s, T_f [N m], w_s [rad/s] */
+} v2d_rotation_params;
+
+/* Inertia added to the coupling's twist theta_r - theta so that the leapfrog step
+ * h integrates the free torsional mode w = sqrt(k_t (1/J_r + 1/J_s)) at its exact
+ * frequency: Gautschi's trigonometric method for that mode,
+ *   a = (1/psi - 1) J_red,  psi = (sin(w h/2) / (w h/2))^2,  J_red = J_r J_s/(J_r + J_s).
+ * It leaves the rigid rotation (rotor and spool together) and every static
+ * deflection unchanged (the stiffness is not touched). A mode the step cannot
+ * resolve (w h/2 > 1.2: a stiff coupling) is slowed to the discrete frequency 2.4/h
+ * instead (psi = (sin(1.2)/(w h/2))^2): stable at any step, its static twist kept.
+ * *twist_psi receives psi. */
+double v2d_twist_armature(double k_t, double J_r, double J_s, double h, double* twist_psi);
+
+/* Rotation state of the step: angles at t_n and the (sub)step velocities. */
+typedef struct {
+  double rotor, spool;       /* theta_r, theta [rad] */
+  double w_rotor, w_spool;   /* velocities of the last (sub)step [rad/s] */
+} v2d_rotation_state;
+
+/* Advance the chain over one step h in `substeps` leapfrog substeps h/substeps.
+ * currents: the hat-weighted means of the normalised phase currents (i_A, i_B)
+ * over each substep's window [t_k - h_s, t_k + h_s], 2 per substep;
+ * spool_torque: an extra torque on the spool held over the step (flow_force's
+ * jets); armature, twist_psi: v2d_twist_armature for the substep.
+ * Per substep: the forces at q_k (stepper torque, detent, the coupling's spring
+ * with backlash's kink averaged over the hat window, load), the coupling's
+ * twist with the armature above and its damping c_t/psi (the mode's damping rate
+ * kept), the viscous dampings by the trapezoidal rule, and the frictions on the
+ * spool averaged over the substep's velocity ramp,
+ *   <T> = (W(w1) - W(w0)) / (w1 - w0),   W' = T  (the friction's work per angle),
+ * solved implicitly (a monotone scalar equation in w1; exact for a reversal of a
+ * linearly changing speed, which is what leaves a backward-Euler friction only
+ * first-order). Returns the step's mean velocities (q_{n+1} - q_n)/h in
+ * mean_velocity[2] and the mean electromagnetic torque in *stepper_torque. */
+void v2d_rotation_step(const v2d_rotation_params* p, double h, int substeps,
+                       double armature, double twist_psi, const double* currents,
+                       double spool_torque, v2d_rotation_state* s,
+                       double mean_velocity[2], double* stepper_torque);
+
+/* The slide's implicit step (docs/physics.md 3, 8). With the spool velocity v1
+ * over the step [t, t+h] (x1 = x0 + h v1) and the servo-screw error at the step's
+ * midpoint e(v1) = lead theta_mid - (x0 + h v1/2),
+ *   m (v1 - v0)/h = A_L p_c(e(v1), v1) - A_R p_s + F_spring(x0) - b_x v1
+ *                   - F_c tanh(v1/1e-4) + cos(beta) F_jet(e, p_c)
+ * is solved for v1: the implicit midpoint rule for the valve's slow first-order
+ * mode, backward Euler for the stiff hydraulic damping (m K_c/A_L^2 ~ 2 us). */
+typedef struct {
+  const v2d_bridge_params* bp;
+  double lead;               /* R tan(beta) */
+  double mass, b_x, k_a;     /* spool mass, axial damping, centring spring */
+  double F_c;                /* spool_friction [N] */
+  int compressible;          /* oil_compressibility: p_c is a state (held over the step) */
+  int cavitation;            /* cavitation: p_c >= p_v with a cavity volume */
+  double p_v;                /* vapour pressure [Pa] */
+} v2d_slide_params;
+
+typedef struct {
+  double v1;          /* spool velocity over the step [m/s] */
+  double p_c;         /* chamber pressure of the step [Pa] */
+  double jet;         /* flow_force: F_A - F_B of the step [N] */
+  double cavity1;     /* cavitation (incompressible): V_cav at t + h [m^3] */
+} v2d_slide_result;
+
+/* Solve the slide's step from x0, v0 with the spool angle theta_mid at t + h/2;
+ * p_guess: the last step's p_c (the state when compressible); cavity0: V_cav(t);
+ * v_guess: the Newton start. */
+void v2d_slide_step(const v2d_slide_params* p, double h, double theta_mid,
+                    double x0, double v0, double p_guess, double cavity0,
+                    double v_guess, v2d_slide_result* out);
+
+/* Hat-weighted window means of the normalised phase currents (i_A, i_B) and of the
+ * field angle, for windows [c_k - w, c_k + w] (weight (w - |t - c_k|)/w^2), the
+ * exact input of a leapfrog step (docs/physics.md 8).
+ * The field theta_m is piecewise constant: angle[j] on [bp[j], bp[j+1]),
+ * j < npieces. With tau_e = 0 (ideal drive) the currents are
+ * (cos Z theta_m, sin Z theta_m); with tau_e > 0 (coil_lag, and the command part of
+ * voltage_drive) they follow i' = (i_cmd - i)/tau_e exactly from rest[] at t = 0,
+ * rest[] before. Centres increasing. out: 3 per window (i_A, i_B, theta_m). */
+void v2d_phasor_hat_means(const double* bp, const double* angle, int npieces, int Z,
+                          double tau_e, const double rest[2], const double* centres,
+                          int nwindows, double w, double* out);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif  /* VALVE2D_VALVE_STEP_H_ */
