@@ -241,7 +241,7 @@ def default_timestep(setup: PhysicsSetup) -> float:
 
 
 FRICTION_SUBSTEP_S = 25e-6   # largest substep of the rotation with a spool friction on (measured)
-MAX_SUBSTEPS = 16            # the MJCF's userdata holds the inputs of this many
+MAX_SUBSTEPS = 8             # the MJCF's userdata holds the inputs of this many
 
 
 def rotation_substeps(setup: PhysicsSetup, dt: float) -> int:
@@ -332,10 +332,11 @@ def _build_model(params, effects, experiment, dt, scene):
 
 def plugin_state_layout() -> dict[str, int]:
     """Offsets of the plugin's state slots (mirrors the enum in valve_plugin.c)."""
-    names = ["chamber_pressure", "slips", "tooth_offset", "bridge_force", "stepper_torque",
-             "unstable", "slide_velocity_change", "cavity_volume", "cavity_volume_next",
-             "emf_a", "emf_b", "emf_a_next", "emf_b_next", "jet_force", "rotor_velocity",
-             "spool_velocity", "rotor_velocity_next", "spool_velocity_next"]
+    carried = ["chamber_pressure", "cavity_volume", "emf_a", "emf_b", "rotor_velocity", "spool_velocity",
+               "slide_velocity_change", "slide_theta_mid", "slide_dforce_de", "slide_dgdv", "slips",
+               "tooth_offset"]
+    names = carried + [f"{n}_next" for n in carried] + ["stepper_torque", "bridge_force", "jet_force",
+                                                        "unstable"]
     assert library().v2d_plugin_nstate() == len(names), "plugin state layout changed"
     return {n: i for i, n in enumerate(names)}
 

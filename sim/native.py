@@ -70,6 +70,8 @@ def _declare(lib: ctypes.CDLL) -> None:
         "v2d_back_emf": (None, [d, ctypes.c_int, d, d, p(d)]),
         "v2d_plugin_nstate": (ctypes.c_int, []),
         "v2d_dead_zone_hat_correction": (d, [d, d, d]),
+        "v2d_fixed_step_run": (ctypes.c_int, [ctypes.c_void_p, ctypes.c_int, p(d), ctypes.c_int, p(d), p(d),
+                                              p(d)]),
         "v2d_coulomb_work": (d, [d, d, d]),
         "v2d_breakaway_friction_work": (d, [d, d, d, d]),
         "v2d_twist_armature": (d, [d, d, d, d, p(d)]),

@@ -81,13 +81,15 @@ class SimulationResult:
         return cols
 
 
-def _controls(run: Run, setup, n_steps: int, h: float) -> tuple[np.ndarray, object]:
+def _controls(run: Run, setup, n_steps: int, h: float, out: np.ndarray | None = None
+              ) -> tuple[np.ndarray, object]:
     """The plugin's inputs of every step (valve_plugin.c): the field angle's mean, the imposed
     spool angle at mid-step (valve), and for each substep of the rotation the phase currents
-    hat-averaged over its window (laws.phase_current_hat_means)."""
+    hat-averaged over its window (laws.phase_current_hat_means). Written into `out`
+    (n_steps x the MJCF's nuserdata, zeros) if given."""
     p = setup.params
     substeps = int(setup.numerics["substeps"])
-    ctrl = np.zeros((n_steps, 2 + 2 * MAX_SUBSTEPS))
+    ctrl = np.zeros((n_steps, 2 + 2 * MAX_SUBSTEPS)) if out is None else out
     starts = np.arange(n_steps) * h
     if run.experiment == "valve":
         ctrl[:, 1] = run.command(starts + 0.5 * h)
@@ -95,7 +97,7 @@ def _controls(run: Run, setup, n_steps: int, h: float) -> tuple[np.ndarray, obje
     controller = RateLimitedMicrostepper.from_parameters(p, run.mode)
     schedule = controller.schedule(run.command, run.duration + h, run.rest_command)
     h_s = h / substeps
-    centres = (starts[:, None] + h_s * np.arange(substeps)[None, :]).ravel()
+    centres = (starts[:, None] + h_s * np.arange(substeps)[None, :]).ravel() if substeps > 1 else starts
     za = p.Z * run.rest_command
     means = phase_current_hat_means(np.append(schedule.breakpoints, np.inf), schedule.values, p.Z,
                                     setup.numerics["tau_e"], (math.cos(za), math.sin(za)), centres, h_s)
@@ -115,25 +117,27 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -
             raise Valve2dError(f"--duration = {run.duration} s must be positive")
         _check_rest_command(run)
         m, setup = build_model(run.params, run.effects, run.experiment, run.dt)
-        h = m.opt.timestep
-        n_steps = int(round(run.duration / h))
-        ctrl, schedule = _controls(run, setup, n_steps, h)
+        n_steps = int(round(run.duration / m.opt.timestep))
         rest = rest_state(setup, run.experiment, run.rest_command)
-        prepared.append((run, m, setup, ctrl, schedule, n_steps, rest))
+        prepared.append([run, m, setup, None, n_steps, rest])
 
     results: list[SimulationResult | None] = [None] * len(runs)
     groups: dict[int, list[int]] = {}
     for i, item in enumerate(prepared):
-        groups.setdefault(item[5], []).append(i)
+        groups.setdefault(item[4], []).append(i)
     layout = plugin_state_layout()
     for n_steps, members in groups.items():
         models = [prepared[i][1] for i in members]
         datas = scratch_data(models[0], min(nthread, len(members)))
-        init = np.stack([initial_state(prepared[i][1], prepared[i][6]) for i in members])
+        init = np.stack([initial_state(prepared[i][1], prepared[i][5]) for i in members])
         nu = models[0].nu
-        control = np.stack([np.hstack([np.zeros((n_steps, nu)), prepared[i][3]]) for i in members])
+        control = np.zeros((len(members), n_steps, nu + models[0].nuserdata))
+        for k, i in enumerate(members):
+            run, m, setup = prepared[i][:3]
+            prepared[i][3] = _controls(run, setup, n_steps, m.opt.timestep, out=control[k, :, nu:])[1]
         with mujoco.rollout.Rollout(nthread=len(datas) if len(datas) > 1 else 0) as pool:
             state, _ = pool.rollout(models, datas, init, control, control_spec=_CONTROL_SPEC)
+        del control
         off = state_offsets(models[0])
         for k, i in enumerate(members):
             results[i] = _result(prepared[i], init[k], state[k], off, layout)
@@ -156,15 +160,26 @@ def _check_rest_command(run: Run) -> None:
 
 
 def _result(item, init, states, off, layout) -> SimulationResult:
-    run, m, setup, ctrl, schedule, n_steps, rest = item
+    run, m, setup, schedule, n_steps, rest = item
     h = m.opt.timestep
-    states = np.vstack([init[None, :], states])
     t = np.arange(n_steps + 1) * h
-    q = states[:, off["qpos"]:off["qpos"] + m.nq]
-    ps = states[:, off["plugin"]:off["plugin"] + m.npluginstate]
-    qa = {name: m.joint(name).qposadr[0] for name in ("rotor", "spool_rotation", "spool_slide")}
-    x_true = q[:, qa["spool_slide"]]
-    bad = ~np.isfinite(x_true) | (np.abs(x_true) > _MAX_SPOOL_TRAVEL_M) | (ps[:, layout["unstable"]] > 0)
+
+    def column(offset):   # the state's column over t_0 (the initial state) ... t_n
+        out = np.empty(n_steps + 1)
+        out[0] = init[offset]
+        out[1:] = states[:, offset]
+        return out
+
+    def step_output(name):   # computed during the step that starts at t_i: states[i+1] holds it
+        out = np.empty(n_steps + 1)
+        out[:-1] = states[:, off["plugin"] + layout[name]]
+        out[-1] = out[-2]
+        return out
+
+    qa = {name: off["qpos"] + m.joint(name).qposadr[0] for name in ("rotor", "spool_rotation", "spool_slide")}
+    x_true = column(qa["spool_slide"])
+    unstable = column(off["plugin"] + layout["unstable"])
+    bad = ~np.isfinite(x_true) | (np.abs(x_true) > _MAX_SPOOL_TRAVEL_M) | (unstable > 0)
     if bad.any():
         t_bad = t[np.argmax(bad)]
         raise NumericalInstability(
@@ -176,29 +191,25 @@ def _result(item, init, states, off, layout) -> SimulationResult:
         field_angle = np.zeros_like(t)
         command_angle = np.zeros_like(t)
     else:
-        theta_true = q[:, qa["spool_rotation"]]
+        theta_true = column(qa["spool_rotation"])
         u = run.command(t)
         field_angle = schedule.at(t)
         idx = np.clip(np.searchsorted(schedule.command_times, t, side="right") - 1, 0, None)
         command_angle = schedule.command[idx]
-    # p_c is computed during the step that starts at t_i: states[i+1] holds it
-    def step_output(name):
-        return np.concatenate([ps[1:, layout[name]], ps[-1:, layout[name]]])
-
-    pressure = step_output("chamber_pressure")
     extras = {}
     if setup.numerics["cavitation"] > 0.5:
-        extras["cavity_volume"] = ps[:, layout["cavity_volume"]].copy()   # V_cav(t_i) [m^3]
+        extras["cavity_volume"] = column(off["plugin"] + layout["cavity_volume"])   # V_cav(t_i) [m^3]
     if setup.numerics["jet_coef"] != 0.0:
-        extras["jet_force"] = step_output("jet_force")                     # F_A - F_B [N]
+        extras["jet_force"] = step_output("jet_force")                                # F_A - F_B [N]
     s = setup.sensor
     return SimulationResult(
         run=run, t=t, u=u,
         theta=measured(t, theta_true, s["tau_theta"], s["k_theta"], s["f_theta"], rest.spool_angle),
         x=measured(t, x_true, s["tau_x"], s["k_x"], s["f_x"], rest.x),
         theta_true=theta_true, x_true=x_true, field_angle=field_angle,
-        command_angle=command_angle, rotor_angle=q[:, qa["rotor"]],
-        chamber_pressure=pressure, slips=ps[:, layout["slips"]].copy(), dt=h, extras=extras,
+        command_angle=command_angle, rotor_angle=column(qa["rotor"]),
+        chamber_pressure=step_output("chamber_pressure"), slips=column(off["plugin"] + layout["slips"]),
+        dt=h, extras=extras,
     )
 
 

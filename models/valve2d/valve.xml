@@ -4,13 +4,13 @@
      of one ValveParameters object into the compiled model (never into this text). -->
 <mujoco model="valve2d">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="2.5e-5" integrator="implicitfast" gravity="0 0 0">
+  <option timestep="5e-5" integrator="Euler" gravity="0 0 0">
     <!-- one axis, no contacts, limits or equality constraints -->
     <flag contact="disable" constraint="disable"/>
   </option>
   <!-- userdata: field_angle, imposed_spool_angle, then (phase_current_a, phase_current_b) of
-       each of up to 16 substeps of the rotation (valve_plugin.c) -->
-  <size nuserdata="34"/>
+       each of up to 8 substeps of the rotation (valve_plugin.c) -->
+  <size nuserdata="18"/>
 
   <extension>
     <plugin plugin="valve2d.valve">
@@ -120,10 +120,4 @@
     </fixed>
   </tendon>
 
-  <actuator>
-    <plugin name="stepper" joint="rotor" plugin="valve2d.valve" instance="valve"/>
-    <plugin name="bridge" joint="spool_slide" plugin="valve2d.valve" instance="valve"/>
-    <plugin name="spool_torque" joint="spool_rotation" plugin="valve2d.valve"
-            instance="valve"/>
-  </actuator>
 </mujoco>

@@ -139,15 +139,20 @@ double v2d_chamber_flow_gain(const v2d_bridge_params* p, double e, double p_c) {
 }
 
 /* Safeguarded Newton for a strictly decreasing scalar function f(p) = 0. */
-double v2d_solve_decreasing(v2d_decreasing_fn f, const void* ctx, double guess,
-                            double scale, double tol) {
+double v2d_solve_decreasing_step(v2d_decreasing_fn f, const void* ctx, double guess,
+                                 double scale, double tol, double* last_step) {
   double lo = -INFINITY, hi = INFINITY, d = 0.0;
   double x = guess, step = scale;
+  *last_step = 0.0;
   for (int k = 0; k < 200; k++) {
     double fx = f(ctx, x, &d);
-    if (fx == 0.0) return x;
+    if (fx == 0.0) {
+      *last_step = 0.0;
+      return x;
+    }
     if (fx > 0.0) lo = x; else hi = x;
-    double next = (d < 0.0) ? x - fx / d : NAN;
+    double newton = (d < 0.0) ? x - fx / d : NAN;
+    double next = newton;
     if (!(next > lo && next < hi)) {
       if (isinf(lo) || isinf(hi)) {      /* grow the bracket */
         next = isinf(hi) ? x + step : x - step;
@@ -156,10 +161,19 @@ double v2d_solve_decreasing(v2d_decreasing_fn f, const void* ctx, double guess,
         next = 0.5 * (lo + hi);            /* bisect */
       }
     }
-    if (fabs(next - x) <= tol) return x;   /* x: the last point evaluated */
+    if (fabs(next - x) <= tol) {           /* x: the last point evaluated */
+      *last_step = next == newton ? next - x : 0.0;
+      return x;
+    }
     x = next;
   }
   return x;
+}
+
+double v2d_solve_decreasing(v2d_decreasing_fn f, const void* ctx, double guess,
+                            double scale, double tol) {
+  double last;
+  return v2d_solve_decreasing_step(f, ctx, guess, scale, tol, &last);
 }
 
 typedef struct {

@@ -219,6 +219,12 @@ typedef double (*v2d_decreasing_fn)(const void* ctx, double p, double* dfdp);
 double v2d_solve_decreasing(v2d_decreasing_fn f, const void* ctx, double guess,
                             double scale, double tol);
 
+/* The same, also giving the Newton step computed at the returned point (0 if the last
+ * step was a bisection or growth): adding it gives the root to about the square of tol
+ * times the function's relative curvature. */
+double v2d_solve_decreasing_step(v2d_decreasing_fn f, const void* ctx, double guess,
+                                 double scale, double tol, double* last_step);
+
 #ifdef __cplusplus
 }
 #endif

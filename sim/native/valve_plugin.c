@@ -47,25 +47,27 @@
 #include "valve_laws.h"
 #include "valve_step.h"
 
+/* Plugin state: the valve's state between steps (written to *_NEXT by compute, committed by
+ * advance, so that a compute without a step changes nothing), then the step's outputs. */
 enum {
-  ST_CHAMBER_PRESSURE = 0,  /* p_c: state when compressible, else last solution */
+  ST_CHAMBER_PRESSURE = 0,  /* p_c of the last step (the state when compressible) [Pa] */
+  ST_CAVITY_VOLUME,     /* cavitation: vapour cavity volume V_cav [m^3] */
+  ST_EMF_A,             /* voltage_drive: the back-EMF part of the normalised */
+  ST_EMF_B,             /*   phase currents */
+  ST_ROTOR_VELOCITY,    /* the rotation's last substep velocities [rad/s] */
+  ST_SPOOL_VELOCITY,    /*   (MuJoCo's qvel is the step's mean) */
+  ST_SLIDE_DV,          /* last step's change of spool velocity */
+  ST_SLIDE_THETA_MID,   /* the last slide step's spool angle at mid-step and slopes */
+  ST_SLIDE_DFORCE_DE,   /*   (the next step's Newton guess) */
+  ST_SLIDE_DGDV,
   ST_SLIPS,             /* number of teeth slipped so far */
   ST_TOOTH_OFFSET,      /* round(Z (theta_m - theta_r) / 2 pi) */
-  ST_BRIDGE_FORCE,      /* physical bridge force A_L p_c - A_R p_s [N] */
-  ST_STEPPER_TORQUE,    /* electromagnetic torque T_e [N m] */
-  ST_UNSTABLE,          /* set to 1 if a non-finite value appeared */
-  ST_SLIDE_DV,          /* last step's change of spool velocity (Newton guess) */
-  ST_CAVITY_VOLUME,     /* cavitation: vapour cavity volume V_cav at t [m^3] */
-  ST_CAVITY_NEXT,       /* ... at t + h, found by the slide step (copied in advance) */
-  ST_EMF_A,             /* voltage_drive: the back-EMF part of the normalised */
-  ST_EMF_B,             /*   phase currents at t */
-  ST_EMF_A_NEXT,        /* ... at t + h (copied in advance) */
-  ST_EMF_B_NEXT,
+  ST_NCARRIED,
+  ST_NEXT = ST_NCARRIED,   /* ST_NEXT + k: slot k at t + h */
+  ST_STEPPER_TORQUE = 2 * ST_NCARRIED,   /* electromagnetic torque T_e of the step [N m] */
+  ST_BRIDGE_FORCE,      /* physical bridge force A_L p_c - A_R p_s of the step [N] */
   ST_JET_FORCE,         /* flow_force: net jet force F_A - F_B of the step [N] */
-  ST_ROTOR_VELOCITY,    /* the rotation's last substep velocities at t [rad/s] */
-  ST_SPOOL_VELOCITY,    /*   (MuJoCo's qvel is the step's mean) */
-  ST_ROTOR_VELOCITY_NEXT,
-  ST_SPOOL_VELOCITY_NEXT,
+  ST_UNSTABLE,          /* set to 1 if a non-finite value appeared */
   NSTATE
 };
 
@@ -96,8 +98,10 @@ typedef struct {
   int dof_rotor, dof_spool, dof_slide;   /* qvel addresses */
   int qpos_rotor, qpos_spool, qpos_slide;
   int jnt_slide, jnt_rotor, jnt_spool;
-  /* v2d_twist_armature for the last (substep, k_t, J_r, J_s) seen */
+  /* v2d_twist_armature for the last (substep, k_t, J_r, J_s) seen, and the groove's
+   * trigonometry for the last beta */
   double twist_key[4], twist_armature, twist_psi;
+  double beta_key, cos_beta, sin_beta, tan_beta;
 } valve_instance;
 
 static double param(const mjModel* m, const valve_instance* v, int k) {
@@ -122,14 +126,10 @@ static int valve_init(const mjModel* m, mjData* d, int instance) {
     }
     v->param_adr[k] = m->numeric_adr[id];
   }
-  v->act_stepper = find_actuator(m, "stepper");
-  v->act_bridge = find_actuator(m, "bridge");
-  v->act_spool = find_actuator(m, "spool_torque");
   int j_rotor = mj_name2id(m, mjOBJ_JOINT, "rotor");
   int j_spool = mj_name2id(m, mjOBJ_JOINT, "spool_rotation");
   int j_slide = mj_name2id(m, mjOBJ_JOINT, "spool_slide");
-  if (v->act_stepper < 0 || v->act_bridge < 0 || v->act_spool < 0 || j_rotor < 0 ||
-      j_spool < 0 || j_slide < 0 || m->nuserdata < 4) {
+  if (j_rotor < 0 || j_spool < 0 || j_slide < 0 || m->nuserdata < 4) {
     mju_warning("valve2d.valve: model lacks the valve's joints/actuators");
     free(v);
     return -1;
@@ -143,6 +143,7 @@ static int valve_init(const mjModel* m, mjData* d, int instance) {
   v->qpos_rotor = m->jnt_qposadr[j_rotor];
   v->qpos_spool = m->jnt_qposadr[j_spool];
   v->qpos_slide = m->jnt_qposadr[j_slide];
+  v->beta_key = NAN;
   d->plugin_data[instance] = (uintptr_t)v;
   return 0;
 }
@@ -159,18 +160,23 @@ static void valve_reset(const mjModel* m, mjtNum* state, void* data,
   if (v) state[ST_CHAMBER_PRESSURE] = 0.5 * param(m, v, P_p_s);
 }
 
-static v2d_bridge_params bridge_params(const mjModel* m,
-                                       const valve_instance* v) {
+static v2d_bridge_params bridge_params(const mjModel* m, valve_instance* v) {
   v2d_bridge_params p;
   p.R = param(m, v, P_R);
   p.r_d = param(m, v, P_r_d);
   p.beta = param(m, v, P_beta);
+  if (p.beta != v->beta_key) {
+    v->beta_key = p.beta;
+    v->cos_beta = cos(p.beta);
+    v->sin_beta = sin(p.beta);
+    v->tan_beta = tan(p.beta);
+  }
   p.h0 = param(m, v, P_h0);
   p.C_d = param(m, v, P_C_d);
   p.rho = param(m, v, P_rho);
   p.p_s = param(m, v, P_p_s);
   p.G_l = param(m, v, P_G_l);
-  p.cos_beta = cos(p.beta);
+  p.cos_beta = v->cos_beta;
   p.Re_c = param(m, v, P_Re_c);
   p.mu = param(m, v, P_mu);
   p.jet_coef = param(m, v, P_jet_coef);
@@ -212,170 +218,144 @@ static void twist_armature(valve_instance* v, const v2d_rotation_params* r, doub
   }
 }
 
-#define MAX_SUBSTEPS 32
-
-/* The rotation's step (digital experiment): the forces on the rotor and spool hinges
- * that make MuJoCo's update land on the chain's solved velocities. Returns the spool
- * angle at the step's midpoint. */
-static double rotation_step(const mjModel* m, mjData* d, valve_instance* v, mjtNum* st,
-                            const v2d_bridge_params* bp) {
-  double h = m->opt.timestep;
-  v2d_rotation_params r = rotation_params(m, v);
+/* The step's parameters from the model's numerics and inertias. */
+static void valve_params(const mjModel* m, valve_instance* v, v2d_valve_params* p) {
+  p->bridge = bridge_params(m, v);
+  p->rotation = rotation_params(m, v);
+  p->lead = p->bridge.R * v->tan_beta;
+  p->sin_beta = v->sin_beta;
+  p->slide.bp = &p->bridge;
+  p->slide.lead = p->lead;
+  /* the slide's inertia: the spool body's mass (it has no child bodies) */
+  p->slide.mass = m->body_mass[m->jnt_bodyid[v->jnt_slide]] + m->dof_armature[v->dof_slide];
+  p->slide.b_x = m->dof_damping[v->dof_slide];      /* physical b_x, implicit in MuJoCo */
+  p->slide.k_a = m->jnt_stiffness[v->jnt_slide];
+  p->slide.F_c = param(m, v, P_F_c);
+  p->slide.compressible = param(m, v, P_oil_compressible) > 0.5;
+  p->slide.cavitation = param(m, v, P_cavitation) > 0.5;
+  p->slide.p_v = param(m, v, P_p_v);
+  p->L_V = param(m, v, P_L_V);
+  p->bulk_modulus = param(m, v, P_bulk_modulus);
+  p->tau_e = param(m, v, P_tau_e);
+  p->emf_gain = param(m, v, P_emf_gain);
+  p->valve_experiment = param(m, v, P_valve_experiment) > 0.5;
   int substeps = (int)lrint(param(m, v, P_substeps));
   int most = (m->nuserdata - 2) / 2;
-  if (most > MAX_SUBSTEPS) most = MAX_SUBSTEPS;
   if (substeps < 1) substeps = 1;
-  if (substeps > most) {
-    substeps = most;
-    st[ST_UNSTABLE] = 1.0;   /* inputs missing: flagged rather than guessed */
-  }
-  twist_armature(v, &r, h / substeps);
-  double currents[2 * MAX_SUBSTEPS];
-  for (int k = 0; k < 2 * substeps; k++) currents[k] = d->userdata[2 + k];
-  double tau = param(m, v, P_tau_e), emf_gain = param(m, v, P_emf_gain);
-  if (emf_gain != 0.0) {   /* voltage_drive: the back-EMF part, held over the step */
-    for (int k = 0; k < substeps; k++) {
-      currents[2 * k] += st[ST_EMF_A];
-      currents[2 * k + 1] += st[ST_EMF_B];
-    }
-  }
-  double w_rotor = d->qvel[v->dof_rotor], w_spool = d->qvel[v->dof_spool];
-  v2d_rotation_state s = {d->qpos[v->qpos_rotor], d->qpos[v->qpos_spool], w_rotor, w_spool};
-  if (substeps > 1) {
-    s.w_rotor = st[ST_ROTOR_VELOCITY];
-    s.w_spool = st[ST_SPOOL_VELOCITY];
-  }
-  /* flow_force's jets on the spool at the step's start: the error e(t) and the chamber
-   * pressure of the last step (the state when compressible) */
-  double t_jet = 0.0;
-  if (bp->jet_coef != 0.0) {
-    double e = bp->R * tan(bp->beta) * d->qpos[v->qpos_spool] - d->qpos[v->qpos_slide];
-    t_jet = -bp->R * sin(bp->beta) * v2d_jet_force(bp, e, st[ST_CHAMBER_PRESSURE], NULL, NULL);
-  }
-  double mean[2], t_e;
-  v2d_rotation_step(&r, h, substeps, v->twist_armature, v->twist_psi, currents, t_jet, &s,
-                    mean, &t_e);
-  d->actuator_force[v->act_stepper] = r.J_r * (mean[0] - w_rotor) / h;
-  d->actuator_force[v->act_spool] = r.J_s * (mean[1] - w_spool) / h;
-  st[ST_ROTOR_VELOCITY_NEXT] = s.w_rotor;
-  st[ST_SPOOL_VELOCITY_NEXT] = s.w_spool;
-  st[ST_STEPPER_TORQUE] = t_e;
+  /* more substeps than inputs: the step flags the state unstable rather than guess */
+  p->substeps = substeps <= most ? substeps : V2D_MAX_SUBSTEPS + 1;
+  twist_armature(v, &p->rotation, m->opt.timestep / substeps);
+  p->twist_armature = v->twist_armature;
+  p->twist_psi = v->twist_psi;
+}
 
-  /* slip detection: the rotor more than half a tooth pitch from the field */
-  double rotor = d->qpos[v->qpos_rotor];
-  double teeth = nearbyint(r.Z * (d->userdata[0] - rotor) / (2.0 * M_PI));
-  if (teeth != st[ST_TOOTH_OFFSET]) {
-    st[ST_SLIPS] += fabs(teeth - st[ST_TOOTH_OFFSET]);
-    st[ST_TOOTH_OFFSET] = teeth;
-  }
-  if (emf_gain != 0.0 && tau > 0.0) {
-    /* the back-EMF part of the currents to t + h, driven at the step's rotor speed and
-     * mid-step angle: i' = -i/tau_e + g */
-    double g[2], zero[2] = {0.0, 0.0}, now[2] = {st[ST_EMF_A], st[ST_EMF_B]}, next[2], avg[2];
-    v2d_back_emf(emf_gain, r.Z, rotor + 0.5 * h * mean[0], mean[0], g);
-    v2d_phase_currents(tau, h, zero, g, now, next, avg);
-    st[ST_EMF_A_NEXT] = next[0];
-    st[ST_EMF_B_NEXT] = next[1];
-  }
-  return d->qpos[v->qpos_spool] + 0.5 * h * mean[1];
+static void read_state(const mjModel* m, const mjData* d, const valve_instance* v,
+                       const mjtNum* st, v2d_valve_state* s) {
+  s->rotor = d->qpos[v->qpos_rotor];
+  s->spool = d->qpos[v->qpos_spool];
+  s->x = d->qpos[v->qpos_slide];
+  s->w_rotor = d->qvel[v->dof_rotor];
+  s->w_spool = d->qvel[v->dof_spool];
+  s->v = d->qvel[v->dof_slide];
+  s->p_c = st[ST_CHAMBER_PRESSURE];
+  s->cavity = st[ST_CAVITY_VOLUME];
+  s->emf[0] = st[ST_EMF_A];
+  s->emf[1] = st[ST_EMF_B];
+  s->w_rotor_sub = st[ST_ROTOR_VELOCITY];
+  s->w_spool_sub = st[ST_SPOOL_VELOCITY];
+  s->slide_dv = st[ST_SLIDE_DV];
+  s->slide_theta_mid = st[ST_SLIDE_THETA_MID];
+  s->slide_dforce_de = st[ST_SLIDE_DFORCE_DE];
+  s->slide_dgdv = st[ST_SLIDE_DGDV];
+  s->slips = st[ST_SLIPS];
+  s->tooth_offset = st[ST_TOOTH_OFFSET];
+  s->unstable = st[ST_UNSTABLE] > 0.5;
 }
 
 static void valve_compute(const mjModel* m, mjData* d, int instance,
                           int capability_bit) {
   valve_instance* v = (valve_instance*)d->plugin_data[instance];
   mjtNum* st = d->plugin_state + m->plugin_stateadr[instance];
-  v2d_bridge_params bp = bridge_params(m, v);
-  double area_l = M_PI * bp.R * bp.R, area_r = 0.5 * area_l;
   double h = m->opt.timestep;
+  v2d_valve_params p;
+  valve_params(m, v, &p);
+  v2d_valve_state s0, s;
+  read_state(m, d, v, st, &s0);
+  s = s0;
+  v2d_valve_step(&p, h, d->userdata, &s);
 
-  /* --- the rotation (sections 2, 6); on the valve experiment the spool's rotation is
-   * imposed (the rig takes every torque on it) and the idle stepper stays at rest --- */
-  double theta_mid;
-  if (param(m, v, P_valve_experiment) > 0.5) {
-    theta_mid = d->userdata[1];
-    d->actuator_force[v->act_stepper] = 0.0;
-    d->actuator_force[v->act_spool] = 0.0;
-    st[ST_STEPPER_TORQUE] = 0.0;
-  } else {
-    theta_mid = rotation_step(m, d, v, st, &bp);
-  }
+  /* the forces that make MuJoCo's semi-implicit Euler land exactly on the step's velocities:
+   * the rotation carries nothing else (the compiled model has no damping, stiffness or
+   * tendon force there); the slide has MuJoCo's passive spring -k_a x0 and its implicit
+   * damping b_x: (mass + h b_x)(v1 - v0) = h (F - k_a x0 - b_x v0) */
+  double f_rotor = p.rotation.J_r * (s.w_rotor - s0.w_rotor) / h;
+  double f_spool = p.rotation.J_s * (s.w_spool - s0.w_spool) / h;
+  double f_spring = -p.slide.k_a * (s0.x - m->qpos_spring[v->qpos_slide]);
+  double f_slide = (s.v - s0.v) * (p.slide.mass + h * p.slide.b_x) / h - f_spring + p.slide.b_x * s0.v;
+  d->qfrc_passive[v->dof_rotor] += f_rotor;
+  d->qfrc_passive[v->dof_spool] += f_spool;
+  d->qfrc_passive[v->dof_slide] += f_slide;
 
-  /* --- hydraulic bridge on the spool slide (section 3) --- */
-  double x0 = d->qpos[v->qpos_slide], v0 = d->qvel[v->dof_slide];
-  /* the slide's inertia: the spool body's mass (it has no child bodies) */
-  double mass = m->body_mass[m->jnt_bodyid[v->jnt_slide]] + m->dof_armature[v->dof_slide];
-  double b_x = m->dof_damping[v->dof_slide];      /* physical b_x, implicit in MuJoCo */
-  double k_a = m->jnt_stiffness[v->jnt_slide];
-  int compressible = param(m, v, P_oil_compressible) > 0.5;
-  int cavitation = param(m, v, P_cavitation) > 0.5;
-  v2d_slide_params sp = {&bp, bp.R * tan(bp.beta), mass, b_x, k_a, param(m, v, P_F_c),
-                         compressible, cavitation, param(m, v, P_p_v)};
-  v2d_slide_result r;
-  v2d_slide_step(&sp, h, theta_mid, x0, v0,
-                 st[ST_CHAMBER_PRESSURE], st[ST_CAVITY_VOLUME], v0 + st[ST_SLIDE_DV], &r);
-  st[ST_SLIDE_DV] = r.v1 - v0;
-  if (!compressible) st[ST_CHAMBER_PRESSURE] = r.p_c;
-  if (cavitation && !compressible) st[ST_CAVITY_NEXT] = r.cavity1;
-  if (bp.jet_coef != 0.0) st[ST_JET_FORCE] = r.jet;
-  /* the force that makes MuJoCo's update land exactly on v1, with its passive spring
-   * -k_a x0 and its implicit damping b_x: (mass + h b_x)(v1 - v0) = h (F - k_a x0 - b_x v0) */
-  double f_spring = -k_a * (x0 - m->qpos_spring[v->qpos_slide]);
-  d->actuator_force[v->act_bridge] = (r.v1 - v0) * (mass + h * b_x) / h - f_spring + b_x * v0;
-  st[ST_BRIDGE_FORCE] = area_l * r.p_c - area_r * bp.p_s;
-
-  if (!isfinite(d->actuator_force[v->act_bridge]) ||
-      !isfinite(d->actuator_force[v->act_stepper]) ||
-      !isfinite(d->actuator_force[v->act_spool])) {
+  double carried[ST_NCARRIED] = {s.p_c, s.cavity, s.emf[0], s.emf[1], s.w_rotor_sub,
+                                 s.w_spool_sub, s.slide_dv, s.slide_theta_mid,
+                                 s.slide_dforce_de, s.slide_dgdv, s.slips, s.tooth_offset};
+  memcpy(st + ST_NEXT, carried, sizeof(carried));
+  st[ST_STEPPER_TORQUE] = s.stepper_torque;
+  st[ST_BRIDGE_FORCE] = s.bridge_force;
+  st[ST_JET_FORCE] = s.jet;
+  if (s.unstable || !isfinite(f_rotor) || !isfinite(f_spool) || !isfinite(f_slide)) {
     st[ST_UNSTABLE] = 1.0;
   }
 }
 
 static void valve_advance(const mjModel* m, mjData* d, int instance) {
-  const valve_instance* v = (const valve_instance*)d->plugin_data[instance];
   mjtNum* st = d->plugin_state + m->plugin_stateadr[instance];
+  memcpy(st, st + ST_NEXT, ST_NCARRIED * sizeof(mjtNum));
+}
+
+/* The engine-free peer of the benchmarks (benchmarks/simulator_benchmark.py): n steps of the
+ * same v2d_valve_step as the plugin, on the parameters of a compiled valve2d model, in a
+ * plain C loop (no MuJoCo pipeline). state0: qpos (rotor, spool, slide) and the chamber
+ * pressure at rest; inputs: n rows of `stride` (the plugin's userdata). Writes the spool
+ * angle and x after each step. Returns 0, or -1 if the model is not a valve2d model. */
+int v2d_fixed_step_run(const mjModel* m, int n, const double* inputs, int stride,
+                       const double state0[4], double* theta, double* x) {
+  valve_instance v;
+  memset(&v, 0, sizeof(v));
+  for (int k = 0; k < NPARAM; k++) {
+    int id = mj_name2id(m, mjOBJ_NUMERIC, kParamNames[k]);
+    if (id < 0) return -1;
+    v.param_adr[k] = m->numeric_adr[id];
+  }
+  v.jnt_rotor = mj_name2id(m, mjOBJ_JOINT, "rotor");
+  v.jnt_spool = mj_name2id(m, mjOBJ_JOINT, "spool_rotation");
+  v.jnt_slide = mj_name2id(m, mjOBJ_JOINT, "spool_slide");
+  if (v.jnt_rotor < 0 || v.jnt_spool < 0 || v.jnt_slide < 0) return -1;
+  v.dof_slide = m->jnt_dofadr[v.jnt_slide];
+  v.beta_key = NAN;
+  v2d_valve_params p;
+  valve_params(m, &v, &p);
+  if (p.substeps > (stride - 2) / 2) return -1;
+  v2d_valve_state s;
+  memset(&s, 0, sizeof(s));
+  s.rotor = state0[0];
+  s.spool = state0[1];
+  s.x = state0[2];
+  s.p_c = state0[3];
   double h = m->opt.timestep;
-  st[ST_EMF_A] = st[ST_EMF_A_NEXT];
-  st[ST_EMF_B] = st[ST_EMF_B_NEXT];
-  st[ST_ROTOR_VELOCITY] = st[ST_ROTOR_VELOCITY_NEXT];
-  st[ST_SPOOL_VELOCITY] = st[ST_SPOOL_VELOCITY_NEXT];
-  int cavitation = param(m, v, P_cavitation) > 0.5;
-  int compressible = param(m, v, P_oil_compressible) > 0.5;
-  if (cavitation && !compressible) st[ST_CAVITY_VOLUME] = st[ST_CAVITY_NEXT];
-  if (compressible) {
-    v2d_bridge_params bp = bridge_params(m, v);
-    double area_l = M_PI * bp.R * bp.R;
-    double lead = bp.R * tan(bp.beta);
-    double theta = param(m, v, P_valve_experiment) > 0.5
-                       ? d->userdata[1] : d->qpos[v->qpos_spool];
-    double x = d->qpos[v->qpos_slide];
-    double volume = area_l * (param(m, v, P_L_V) + x);
-    if (volume < 1e-3 * area_l * param(m, v, P_L_V)) {
-      volume = 1e-3 * area_l * param(m, v, P_L_V);
-    }
-    if (cavitation) {
-      double next;
-      st[ST_CHAMBER_PRESSURE] = v2d_chamber_pressure_step_cavitating(
-          &bp, lead * theta - x, d->qvel[v->dof_slide], st[ST_CHAMBER_PRESSURE],
-          param(m, v, P_bulk_modulus), volume, h, param(m, v, P_p_v),
-          st[ST_CAVITY_VOLUME], &next);
-      st[ST_CAVITY_VOLUME] = next;
-    } else {
-      st[ST_CHAMBER_PRESSURE] = v2d_chamber_pressure_step(
-          &bp, lead * theta - x, d->qvel[v->dof_slide], st[ST_CHAMBER_PRESSURE],
-          param(m, v, P_bulk_modulus), volume, h);
-    }
+  for (int i = 0; i < n; i++) {
+    v2d_valve_step(&p, h, inputs + (size_t)i * stride, &s);
+    theta[i] = s.spool;
+    x[i] = s.x;
   }
-  if (!isfinite(d->qpos[v->qpos_slide]) || !isfinite(d->qpos[v->qpos_rotor]) ||
-      !isfinite(st[ST_CHAMBER_PRESSURE])) {
-    st[ST_UNSTABLE] = 1.0;
-  }
+  return s.unstable ? 1 : 0;
 }
 
 mjPLUGIN_LIB_INIT(valve2d) {
   mjpPlugin plugin;
   mjp_defaultPlugin(&plugin);
   plugin.name = "valve2d.valve";
-  plugin.capabilityflags |= mjPLUGIN_ACTUATOR;
+  plugin.capabilityflags |= mjPLUGIN_PASSIVE;
   plugin.nattribute = 0;
   plugin.attributes = NULL;
   plugin.nstate = valve_nstate;

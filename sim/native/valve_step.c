@@ -164,8 +164,9 @@ void v2d_rotation_step(const v2d_rotation_params* p, double h, int substeps,
 typedef struct {
   const v2d_slide_params* p;
   double h, theta_mid, x0, v0, f_spring, cavity0;
-  double p_c, k_c;           /* p_c: guess in; outputs at the last evaluation */
-  double cavity1, jet;
+  /* at the last evaluation: p_c (the guess on entry), the cavity at t + h, the jet force, and
+   * the slopes d/dv1 of p_c and of the jet force, d/de of the force at fixed v1 */
+  double p_c, cavity1, jet, dp_dv, djet_dv, dforce_de, dgdv;
 } slide_ctx;
 
 static double slide_residual(const void* vctx, double v1, double* dgdv) {
@@ -186,32 +187,152 @@ static double slide_residual(const void* vctx, double v1, double* dgdv) {
   double s_fric = 0.0, f_fric = 0.0;
   if (sp->F_c != 0.0) f_fric = v2d_coulomb(sp->F_c, v1, 1e-4, &s_fric);
   c->p_c = p;
-  c->k_c = k_c;
   double force = area_l * p - 0.5 * area_l * bp->p_s + c->f_spring - sp->b_x * v1 + f_fric;
-  /* exact slope d/dv1 of (force - inertia): dp/dv1 = -(A_L + K_x h/2)/K_c */
+  /* exact slopes: dp/de = K_x/K_c at fixed v1, dp/dv1 = -(A_L + K_x h/2)/K_c */
+  double dp_de = k_x / k_c;
   double dp_dv = -(area_l + 0.5 * c->h * k_x) / k_c;
+  c->dp_dv = dp_dv;
+  c->dforce_de = area_l * dp_de;
+  c->djet_dv = 0.0;
   *dgdv = -(sp->mass / c->h + sp->b_x + area_l * (area_l + 0.5 * c->h * k_x) / k_c + s_fric);
   if (bp->jet_coef != 0.0) {
     /* flow_force, axial part cos(beta) (F_A - F_B), inside the implicit step */
     double dj_de, dj_dp;
     c->jet = v2d_jet_force(bp, e, p, &dj_de, &dj_dp);
     force += bp->cos_beta * c->jet;
-    *dgdv += bp->cos_beta * (-0.5 * c->h * dj_de + dj_dp * dp_dv);
+    c->djet_dv = -0.5 * c->h * dj_de + dj_dp * dp_dv;
+    c->dforce_de += bp->cos_beta * (dj_de + dj_dp * dp_de);
+    *dgdv += bp->cos_beta * c->djet_dv;
   }
+  c->dgdv = *dgdv;
   return force - sp->mass * (v1 - c->v0) / c->h;
 }
 
 void v2d_slide_step(const v2d_slide_params* p, double h, double theta_mid,
                     double x0, double v0, double p_guess, double cavity0,
                     double v_guess, v2d_slide_result* out) {
-  slide_ctx c = {p, h, theta_mid, x0, v0, -p->k_a * x0, cavity0, p_guess, 0.0, 0.0, 0.0};
+  slide_ctx c = {p, h, theta_mid, x0, v0, -p->k_a * x0, cavity0, p_guess, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
   if (!isfinite(v_guess)) v_guess = v0;
-  /* Newton converges quadratically, so stopping when a step is below 1e-7 m/s leaves an
-   * error far below that (x moves 2.5e-12 m a step at most: nothing measurable) */
-  out->v1 = v2d_solve_decreasing(slide_residual, &c, v_guess, 0.01, 1e-7);
-  out->p_c = c.p_c;                 /* c holds the outputs at v1 */
-  out->jet = c.jet;
+  /* safeguarded Newton stopped at a step below 1e-4 m/s, which is then added: the error
+   * left is about the square of that times the residual's relative curvature (~10 s/m for
+   * the default bridge, 1e-7 m/s: x moves 5e-12 m a step for it). From the carried guess
+   * one evaluation a step suffices (measured on a 25 % sine at 150 Hz: 1.0 on average). */
+  double step, v1 = v2d_solve_decreasing_step(slide_residual, &c, v_guess, 0.01, 1e-4, &step);
+  out->v1 = v1 + step;
+  out->p_c = c.p_c + c.dp_dv * step;   /* c holds the outputs at v1: carried to v1 + step */
+  out->jet = c.jet + c.djet_dv * step;
   out->cavity1 = c.cavity1;
+  out->dforce_de = c.dforce_de;
+  out->dgdv = c.dgdv;
+}
+
+/* ---- one step of the whole valve -------------------------------------------------- */
+
+void v2d_valve_step(const v2d_valve_params* p, double h, const double* inputs, v2d_valve_state* s) {
+  const v2d_bridge_params* bp = &p->bridge;
+  v2d_slide_params sp = p->slide;
+  sp.bp = bp;
+  double area_l = M_PI * bp->R * bp->R;
+  double theta_mid, w_rotor = 0.0, w_spool = 0.0;
+  s->stepper_torque = 0.0;
+  if (p->valve_experiment) {
+    /* the spool's rotation is imposed (the rig takes every torque on it); the idle stepper
+     * stays at rest */
+    theta_mid = inputs[1];
+  } else {
+    const v2d_rotation_params* r = &p->rotation;
+    int n = p->substeps < 1 ? 1 : p->substeps;
+    double currents[2 * V2D_MAX_SUBSTEPS];
+    if (n > V2D_MAX_SUBSTEPS) {
+      n = V2D_MAX_SUBSTEPS;
+      s->unstable = 1;   /* flagged rather than guessed */
+    }
+    for (int k = 0; k < n; k++) {   /* voltage_drive: the back-EMF part, held over the step */
+      currents[2 * k] = inputs[2 + 2 * k] + s->emf[0];
+      currents[2 * k + 1] = inputs[3 + 2 * k] + s->emf[1];
+    }
+    /* flow_force's jets on the spool at the step's start: the error e(t) and the chamber
+     * pressure of the last step */
+    double t_jet = 0.0;
+    if (bp->jet_coef != 0.0) {
+      t_jet = -bp->R * p->sin_beta * v2d_jet_force(bp, p->lead * s->spool - s->x, s->p_c, NULL, NULL);
+    }
+    v2d_rotation_state rs = {s->rotor, s->spool, s->w_rotor, s->w_spool};
+    if (n > 1) {
+      rs.w_rotor = s->w_rotor_sub;
+      rs.w_spool = s->w_spool_sub;
+    }
+    double mean[2];
+    v2d_rotation_step(r, h, n, p->twist_armature, p->twist_psi, currents, t_jet, &rs, mean,
+                      &s->stepper_torque);
+    w_rotor = mean[0];
+    w_spool = mean[1];
+    s->w_rotor_sub = rs.w_rotor;
+    s->w_spool_sub = rs.w_spool;
+    /* slip detection: the rotor more than half a tooth pitch from the field */
+    double teeth = nearbyint(r->Z * (inputs[0] - s->rotor) / (2.0 * M_PI));
+    if (teeth != s->tooth_offset) {
+      s->slips += fabs(teeth - s->tooth_offset);
+      s->tooth_offset = teeth;
+    }
+    if (p->emf_gain != 0.0 && p->tau_e > 0.0) {
+      /* the back-EMF part of the currents to t + h, driven at the step's rotor speed and
+       * mid-step angle: i' = -i/tau_e + g */
+      double g[2], zero[2] = {0.0, 0.0}, next[2], avg[2];
+      v2d_back_emf(p->emf_gain, r->Z, s->rotor + 0.5 * h * w_rotor, w_rotor, g);
+      v2d_phase_currents(p->tau_e, h, zero, g, s->emf, next, avg);
+      s->emf[0] = next[0];
+      s->emf[1] = next[1];
+    }
+    theta_mid = s->spool + 0.5 * h * w_spool;
+  }
+
+  /* the slide's implicit step (section 3) */
+  v2d_slide_result sr;
+  double guess = s->v + s->slide_dv;
+  if (s->slide_dgdv < 0.0) {
+    /* the last step's solution carried to this step's inputs by its own linearisation: the
+     * change of theta_mid, of x0 (by h v0) and of v0 (by the last change) */
+    double change = s->slide_dforce_de * (p->lead * (theta_mid - s->slide_theta_mid) - h * s->v) -
+                    sp.k_a * h * s->v + sp.mass / h * s->slide_dv;
+    guess = s->v - change / s->slide_dgdv;
+  }
+  v2d_slide_step(&sp, h, theta_mid, s->x, s->v, s->p_c, s->cavity, guess, &sr);
+  s->slide_dv = sr.v1 - s->v;
+  s->slide_theta_mid = theta_mid;
+  s->slide_dforce_de = sr.dforce_de;
+  s->slide_dgdv = sr.dgdv;
+  if (!sp.compressible) s->p_c = sr.p_c;
+  if (sp.cavitation && !sp.compressible) s->cavity = sr.cavity1;
+  s->jet = sr.jet;
+  s->bridge_force = area_l * sr.p_c - 0.5 * area_l * bp->p_s;
+
+  /* positions: MuJoCo's q_{n+1} = q_n + h v_{n+1} */
+  s->w_rotor = w_rotor;
+  s->w_spool = w_spool;
+  s->v = sr.v1;
+  s->rotor += h * w_rotor;
+  s->spool += h * w_spool;
+  s->x += h * sr.v1;
+
+  if (sp.compressible) {
+    /* the oil column's backward-Euler step with the new x, x' (and the cavity's) */
+    double theta = p->valve_experiment ? inputs[1] : s->spool;
+    double v0 = area_l * p->L_V, volume = area_l * (p->L_V + s->x);
+    if (volume < 1e-3 * v0) volume = 1e-3 * v0;
+    double e = p->lead * theta - s->x;
+    if (sp.cavitation) {
+      double next;
+      s->p_c = v2d_chamber_pressure_step_cavitating(bp, e, s->v, s->p_c, p->bulk_modulus, volume, h,
+                                                    sp.p_v, s->cavity, &next);
+      s->cavity = next;
+    } else {
+      s->p_c = v2d_chamber_pressure_step(bp, e, s->v, s->p_c, p->bulk_modulus, volume, h);
+    }
+  }
+  if (!isfinite(s->x) || !isfinite(s->rotor) || !isfinite(s->spool) || !isfinite(s->p_c)) {
+    s->unstable = 1;
+  }
 }
 
 /* ---- the drive's phase currents over hat windows --------------------------------- */

@@ -19,6 +19,9 @@
 extern "C" {
 #endif
 
+/* The most substeps of the rotation a step takes (the MJCF's userdata holds their inputs). */
+#define V2D_MAX_SUBSTEPS 16
+
 /* The rotor-coupling-spool chain (docs/physics.md sections 2 and 6). */
 typedef struct {
   double J_r, J_s;        /* rotor and spool inertias [kg m^2] */
@@ -92,14 +95,58 @@ typedef struct {
   double p_c;         /* chamber pressure of the step [Pa] */
   double jet;         /* flow_force: F_A - F_B of the step [N] */
   double cavity1;     /* cavitation (incompressible): V_cav at t + h [m^3] */
+  double dforce_de;   /* the slide's force's slope in e at fixed v1 [N/m] */
+  double dgdv;        /* the step equation's slope in v1 (< 0) [N s/m] */
 } v2d_slide_result;
 
 /* Solve the slide's step from x0, v0 with the spool angle theta_mid at t + h/2;
  * p_guess: the last step's p_c (the state when compressible); cavity0: V_cav(t);
- * v_guess: the Newton start. */
+ * v_guess: the Newton start (v2d_valve_step carries the last step's solution to this
+ * step's inputs with the slopes dforce_de, dgdv). */
 void v2d_slide_step(const v2d_slide_params* p, double h, double theta_mid,
                     double x0, double v0, double p_guess, double cavity0,
                     double v_guess, v2d_slide_result* out);
+
+/* ---- one step of the whole valve -------------------------------------------------- */
+
+/* Everything a step needs (docs/physics.md 2-3, 6; the numerics of 8). */
+typedef struct {
+  v2d_rotation_params rotation;
+  v2d_bridge_params bridge;
+  double lead, sin_beta;       /* R tan(beta), sin(beta) */
+  v2d_slide_params slide;      /* slide.bp points at bridge (set by v2d_valve_step) */
+  double L_V, bulk_modulus;    /* oil_compressibility's chamber */
+  double tau_e, emf_gain;      /* coil_lag / voltage_drive: the currents' lag, back-EMF gain */
+  int valve_experiment;        /* the spool's rotation imposed (inputs[1]) */
+  int substeps;                /* of the rotation */
+  double twist_armature, twist_psi;   /* v2d_twist_armature for the substep */
+} v2d_valve_params;
+
+/* The valve's state at t_n. Velocities are MuJoCo's: each the mean over the last step
+ * (q_{n+1} = q_n + h v); the rotation's last substep velocities are kept apart. */
+typedef struct {
+  double rotor, spool, x;            /* theta_r, theta, x */
+  double w_rotor, w_spool, v;        /* the last step's mean velocities */
+  double w_rotor_sub, w_spool_sub;   /* the last substep's velocities (substeps > 1) */
+  double p_c;                        /* the last step's chamber pressure (the state when compressible) */
+  double cavity;                     /* cavitation: V_cav */
+  double emf[2];                     /* voltage_drive: the back-EMF part of the currents */
+  double slide_dv;                   /* the last step's change of the slide velocity */
+  double slide_theta_mid, slide_dforce_de, slide_dgdv;   /* the last slide step's theta_mid and
+                                                            slopes (its Newton guess) */
+  double slips, tooth_offset;        /* teeth slipped; round(Z (theta_m - theta_r) / 2 pi) */
+  /* outputs of the step */
+  double stepper_torque, bridge_force, jet;
+  int unstable;
+} v2d_valve_state;
+
+/* Inputs of a step (the plugin's userdata): [0] the field angle's mean (slip check), [1] the
+ * imposed spool angle at t + h/2 (valve experiment), [2 + 2k], [3 + 2k] the hat-weighted
+ * phase currents (i_A, i_B) of substep k. Advances s by one step h: the rotation (or the
+ * imposed angle), slip count, back-EMF currents, the slide's implicit step at the spool
+ * angle of the step's midpoint, the positions, and the compressible chamber or the cavity
+ * with the new positions. */
+void v2d_valve_step(const v2d_valve_params* p, double h, const double* inputs, v2d_valve_state* s);
 
 /* Hat-weighted window means of the normalised phase currents (i_A, i_B) and of the
  * field angle, for windows [c_k - w, c_k + w] (weight (w - |t - c_k|)/w^2), the
