@@ -152,6 +152,11 @@ double v2d_solve_decreasing_step(v2d_decreasing_fn f, const void* ctx, double gu
     }
     if (fx > 0.0) lo = x; else hi = x;
     double newton = (d < 0.0) ? x - fx / d : NAN;
+    if (fabs(newton - x) <= tol) {         /* converged (also where the step is below the
+                                              resolution of x, which the bracket would refuse) */
+      *last_step = newton - x;
+      return x;
+    }
     double next = newton;
     if (!(next > lo && next < hi)) {
       if (isinf(lo) || isinf(hi)) {      /* grow the bracket */
@@ -161,10 +166,7 @@ double v2d_solve_decreasing_step(v2d_decreasing_fn f, const void* ctx, double gu
         next = 0.5 * (lo + hi);            /* bisect */
       }
     }
-    if (fabs(next - x) <= tol) {           /* x: the last point evaluated */
-      *last_step = next == newton ? next - x : 0.0;
-      return x;
-    }
+    if (fabs(next - x) <= tol) return x;   /* x: the last point evaluated (bracket closed) */
     x = next;
   }
   return x;

@@ -26,26 +26,30 @@ static int has_friction(const v2d_rotation_params* p) {
   return p->T_f != 0.0 || p->T_s != 0.0;
 }
 
-/* the friction torque T(w) and its slope dT/dw */
-static double friction_torque(const v2d_rotation_params* p, double w, double* slope) {
-  double t = 0.0, s = 0.0, ds;
-  if (p->T_f != 0.0) {
-    t += v2d_coulomb(p->T_f, w, 0.01, &ds);   /* ds: -dT/dw */
-    s -= ds;
+/* The frictions' work W(w) (W' = T), torque T(w) and slope dT/dw at w, sharing their
+ * exponentials: the laws of valve_laws.c (v2d_coulomb, v2d_breakaway_friction and their
+ * _work), evaluated together. */
+static void friction_at(const v2d_rotation_params* p, double w, double* W, double* T, double* dT) {
+  static const double kCoulomb = 14.142135623730951;   /* 10 sqrt(2) */
+  double work = 0.0, torque = 0.0, slope = 0.0;
+  if (p->T_f != 0.0) {      /* -T_f tanh(w/0.01) */
+    double x = w / 0.01, ax = fabs(x), e = exp(-2.0 * ax), t = (1.0 - e) / (1.0 + e);
+    if (x < 0.0) t = -t;
+    work -= p->T_f * 0.01 * (ax + log1p(e) - M_LN2);
+    torque -= p->T_f * t;
+    slope -= p->T_f / 0.01 * (1.0 - t * t);
   }
-  if (p->T_s != 0.0) {
-    t += v2d_breakaway_friction(p->T_s, p->T_bf, p->w_s, w, &ds);
-    s -= ds;
+  if (p->T_s != 0.0) {      /* breakaway_friction */
+    double u = w / p->w_s, g = exp(-u * u), a = sqrt(2.0 * M_E) * (p->T_s - p->T_bf);
+    double x = kCoulomb * u, ax = fabs(x), e = exp(-2.0 * ax), t = (1.0 - e) / (1.0 + e);
+    if (x < 0.0) t = -t;
+    work += a * 0.5 * p->w_s * g - p->T_bf * (p->w_s / kCoulomb) * (ax + log1p(e) - M_LN2);
+    torque -= a * g * u + p->T_bf * t;
+    slope -= (a * g * (1.0 - 2.0 * u * u) + p->T_bf * kCoulomb * (1.0 - t * t)) / p->w_s;
   }
-  if (slope) *slope = s;
-  return t;
-}
-
-static double friction_work(const v2d_rotation_params* p, double w) {
-  double W = 0.0;
-  if (p->T_f != 0.0) W += v2d_coulomb_work(p->T_f, w, 0.01);
-  if (p->T_s != 0.0) W += v2d_breakaway_friction_work(p->T_s, p->T_bf, p->w_s, w);
-  return W;
+  *W = work;
+  *T = torque;
+  *dT = slope;
 }
 
 /* smallest velocity scale of the frictions on: below a small fraction of it the
@@ -57,31 +61,40 @@ static double friction_scale(const v2d_rotation_params* p) {
   return s;
 }
 
-/* <T> over a ramp w0 -> w1 and its derivative in w1 */
-static double friction_mean(const v2d_rotation_params* p, double w0, double w1,
-                            double* dmean_dw1) {
-  double d = w1 - w0;
-  if (fabs(d) < 1e-4 * friction_scale(p)) {
-    double slope, t = friction_torque(p, 0.5 * (w0 + w1), &slope);
-    *dmean_dw1 = 0.5 * slope;
-    return t;
-  }
-  double mean = (friction_work(p, w1) - friction_work(p, w0)) / d;
-  *dmean_dw1 = (friction_torque(p, w1, NULL) - mean) / d;
-  return mean;
-}
-
-/* the spool's substep equation S (w1 - w0) - <T>(w0, w1) = b, written decreasing */
+/* the spool's substep equation S (w1 - w0) - <T>(w0, w1) = b, <T> the frictions' mean over
+ * the ramp w0 -> w1, (W(w1) - W(w0))/(w1 - w0) */
 typedef struct {
   const v2d_rotation_params* p;
-  double S, b, w0;
+  double S, b, w0, W0, small;
 } spool_friction_step;
 
 static double spool_friction_residual(const void* vctx, double w1, double* dgdw) {
   const spool_friction_step* c = (const spool_friction_step*)vctx;
-  double dmean, mean = friction_mean(c->p, c->w0, w1, &dmean);
+  double d = w1 - c->w0, W, T, dT, mean, dmean;
+  if (fabs(d) < c->small) {
+    friction_at(c->p, 0.5 * (c->w0 + w1), &W, &T, &dT);
+    mean = T;
+    dmean = 0.5 * dT;
+  } else {
+    friction_at(c->p, w1, &W, &T, &dT);
+    mean = (W - c->W0) / d;
+    dmean = (T - mean) / d;
+  }
   *dgdw = -(c->S - dmean);
-  return -(c->S * (w1 - c->w0) - mean - c->b);
+  return -(c->S * d - mean - c->b);
+}
+
+/* w1 of the spool's substep: the root lies within b +- max|T| over S, where the function is
+ * decreasing for S above the frictions' steepest fall; safeguarded Newton from the explicit
+ * guess, stopped at a step below 1e-9 rad/s which is then added */
+static double spool_friction_solve(const v2d_rotation_params* p, double S, double b, double w0) {
+  double W0, T0, dT0;
+  friction_at(p, w0, &W0, &T0, &dT0);
+  spool_friction_step c = {p, S, b, w0, W0, 1e-4 * friction_scale(p)};
+  double tmax = fabs(p->T_f) + fabs(p->T_s) + 1e-12;
+  double step, w1 = v2d_solve_decreasing_step(spool_friction_residual, &c, w0 + (b + T0) / S,
+                                              tmax / S, 1e-9, &step);
+  return w1 + step;
 }
 
 /* ---- the rotation chain ---------------------------------------------------------- */
@@ -116,13 +129,8 @@ static void rotation_substep(const v2d_rotation_params* p, double h, double arma
   double dv_r, dv_s;
   if (has_friction(p)) {
     /* eliminate the rotor: S dv_s = b + <T>(w0, w0 + dv_s) */
-    spool_friction_step e = {p, a_ss - a_rs * a_rs / a_rr, f_s - a_rs * f_r / a_rr, s->w_spool};
-    double t0 = friction_torque(p, s->w_spool, NULL);
-    double tmax = fabs(p->T_f) + fabs(p->T_s) + 1e-12;
-    double w1 = v2d_solve_decreasing(spool_friction_residual, &e,
-                                     s->w_spool + (e.b + t0) / e.S, tmax / e.S,
-                                     1e-12 * (1.0 + fabs(s->w_spool)));
-    dv_s = w1 - s->w_spool;
+    double S = a_ss - a_rs * a_rs / a_rr;
+    dv_s = spool_friction_solve(p, S, f_s - a_rs * f_r / a_rr, s->w_spool) - s->w_spool;
     dv_r = (f_r - a_rs * dv_s) / a_rr;
   } else {
     double det = a_rr * a_ss - a_rs * a_rs;
