@@ -9,6 +9,7 @@ parallel on all cores.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
@@ -25,6 +26,7 @@ from .errors import NumericalInstability, Valve2dError
 from .laws import phase_current_hat_means
 from .measurement import measured
 from .model import MAX_SUBSTEPS, build_model, initial_state, plugin_state_layout, scratch_data, state_offsets
+from .native import library
 from .parameters import PAPER, ValveParameters
 from .rest import rest_state
 
@@ -135,7 +137,7 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -
         for k, i in enumerate(members):
             run, m, setup = prepared[i][:3]
             prepared[i][3] = _controls(run, setup, n_steps, m.opt.timestep, out=control[k, :, nu:])[1]
-        with mujoco.rollout.Rollout(nthread=len(datas) if len(datas) > 1 else 0) as pool:
+        with _profiling_timers_off(), mujoco.rollout.Rollout(nthread=len(datas) if len(datas) > 1 else 0) as pool:
             state, _ = pool.rollout(models, datas, init, control, control_spec=_CONTROL_SPEC)
         del control
         off = state_offsets(models[0])
@@ -144,6 +146,19 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -
             if progress is not None:
                 progress.update(1)
     return results
+
+
+@contextlib.contextmanager
+def _profiling_timers_off():
+    """MuJoCo's per-stage profiling timers read the clock twice a stage, about 0.6 us of a
+    1.4 us step of this model (measured; nothing in valve2d reads them): during the rollout
+    mjcb_time is a clock that does not run, then the previous callback is restored."""
+    previous = mujoco.get_mjcb_time()
+    mujoco.set_mjcb_time(library().v2d_no_time)
+    try:
+        yield
+    finally:
+        mujoco.set_mjcb_time(previous)
 
 
 def simulate(run: Run) -> SimulationResult:

@@ -313,13 +313,9 @@ static void valve_advance(const mjModel* m, mjData* d, int instance) {
   memcpy(st, st + ST_NEXT, ST_NCARRIED * sizeof(mjtNum));
 }
 
-/* The engine-free peer of the benchmarks (benchmarks/simulator_benchmark.py): n steps of the
- * same v2d_valve_step as the plugin, on the parameters of a compiled valve2d model, in a
- * plain C loop (no MuJoCo pipeline). state0: qpos (rotor, spool, slide) and the chamber
- * pressure at rest; inputs: n rows of `stride` (the plugin's userdata). Writes the spool
- * angle and x after each step. Returns 0, or -1 if the model is not a valve2d model. */
-int v2d_fixed_step_run(const mjModel* m, int n, const double* inputs, int stride,
-                       const double state0[4], double* theta, double* x) {
+/* The parameters of a step from a compiled valve2d model, outside MuJoCo's pipeline (the
+ * benchmarks' engine-free peers). Returns 0, or -1 if the model is not a valve2d model. */
+int v2d_model_params(const mjModel* m, v2d_valve_params* p) {
   valve_instance v;
   memset(&v, 0, sizeof(v));
   for (int k = 0; k < NPARAM; k++) {
@@ -333,9 +329,26 @@ int v2d_fixed_step_run(const mjModel* m, int n, const double* inputs, int stride
   if (v.jnt_rotor < 0 || v.jnt_spool < 0 || v.jnt_slide < 0) return -1;
   v.dof_slide = m->jnt_dofadr[v.jnt_slide];
   v.beta_key = NAN;
+  valve_params(m, &v, p);
+  return 0;
+}
+
+int v2d_valve_params_size(void) { return (int)sizeof(v2d_valve_params); }
+
+/* A clock that does not run: installed as mjcb_time during valve2d's own rollouts, it turns
+ * MuJoCo's per-stage profiling timers (two clock reads per pipeline stage, about 0.6 us of a
+ * 1.4 us step of this model, measured) into no-ops. */
+double v2d_no_time(void) { return 0.0; }
+
+/* The engine-free fixed-step peer (benchmarks/simulator_benchmark.py): n steps of the same
+ * v2d_valve_step as the plugin in a plain C loop. state0: qpos (rotor, spool, slide) and the
+ * chamber pressure at rest; inputs: n rows of `stride` (the plugin's userdata). Writes the
+ * spool angle and x after each step. Returns 0, 1 if the state blew up, -1 if the model is
+ * not a valve2d model or the inputs too narrow. */
+int v2d_fixed_step_run(const mjModel* m, int n, const double* inputs, int stride,
+                       const double state0[4], double* theta, double* x) {
   v2d_valve_params p;
-  valve_params(m, &v, &p);
-  if (p.substeps > (stride - 2) / 2) return -1;
+  if (v2d_model_params(m, &p) != 0 || p.substeps > (stride - 2) / 2) return -1;
   v2d_valve_state s;
   memset(&s, 0, sizeof(s));
   s.rotor = state0[0];

@@ -343,6 +343,35 @@ void v2d_valve_step(const v2d_valve_params* p, double h, const double* inputs, v
   }
 }
 
+/* ---- the continuous-time model (for ODE solvers) --------------------------------- */
+
+void v2d_valve_rhs(const v2d_valve_params* p, double theta_m, const double y[6], double dydt[6]) {
+  const v2d_rotation_params* r = &p->rotation;
+  const v2d_bridge_params* bp = &p->bridge;
+  double rotor = y[0], w_r = y[1], spool = y[2], w_s = y[3], x = y[4], v = y[5];
+  double za = r->Z * theta_m;
+  double t_e = v2d_stepper_torque(r->T_m, r->Z, cos(za), sin(za), rotor);
+  if (r->T_d != 0.0) t_e -= r->T_d * sin(4.0 * r->Z * rotor);
+  double twist = rotor - spool;
+  double coupling = r->k_t * (r->half_play > 0.0 ? v2d_dead_zone(twist, r->half_play) : twist) +
+                    r->c_t * (w_r - w_s);
+  double fric = 0.0, slope;
+  if (r->T_f != 0.0) fric += v2d_coulomb(r->T_f, w_s, 0.01, &slope);
+  if (r->T_s != 0.0) fric += v2d_breakaway_friction(r->T_s, r->T_bf, r->w_s, w_s, &slope);
+  double area_l = M_PI * bp->R * bp->R, e = p->lead * spool - x, k_c;
+  double p_c = v2d_chamber_pressure(bp, e, v, 0.5 * bp->p_s, &k_c);
+  double jet = bp->jet_coef != 0.0 ? v2d_jet_force(bp, e, p_c, NULL, NULL) : 0.0;
+  double f_slide = area_l * p_c - 0.5 * area_l * bp->p_s - p->slide.k_a * x - p->slide.b_x * v +
+                   bp->cos_beta * jet;
+  if (p->slide.F_c != 0.0) f_slide += v2d_coulomb(p->slide.F_c, v, 1e-4, &slope);
+  dydt[0] = w_r;
+  dydt[1] = (t_e - r->B_r * w_r - coupling) / r->J_r;
+  dydt[2] = w_s;
+  dydt[3] = (coupling - r->B_s * w_s + fric - r->T_L - bp->R * p->sin_beta * jet) / r->J_s;
+  dydt[4] = v;
+  dydt[5] = f_slide / p->slide.mass;
+}
+
 /* ---- the drive's phase currents over hat windows --------------------------------- */
 
 /* integral over [u0, u1] of the weight l(t) (linear, l0 = l(u0), slope beta) times

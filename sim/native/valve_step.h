@@ -148,6 +148,13 @@ typedef struct {
  * with the new positions. */
 void v2d_valve_step(const v2d_valve_params* p, double h, const double* inputs, v2d_valve_state* s);
 
+/* The continuous-time model of the same parameters for an ODE solver (the benchmarks'
+ * solve_ivp peer): the state y = (theta_r, theta_r', theta, theta', x, x'), the field at
+ * theta_m held, the ideal drive, incompressible oil (p_c by continuity at every call), and
+ * the effects that enter p (frictions, load, detent, backlash, leaks, laminar orifices, the
+ * jets); not the phase-current, compressible or cavitation states. Writes dy/dt. */
+void v2d_valve_rhs(const v2d_valve_params* p, double theta_m, const double y[6], double dydt[6]);
+
 /* Hat-weighted window means of the normalised phase currents (i_A, i_B) and of the
  * field angle, for windows [c_k - w, c_k + w] (weight (w - |t - c_k|)/w^2), the
  * exact input of a leapfrog step (docs/physics.md 8).
