@@ -13,12 +13,14 @@ scipy at rtol 1e-9, written without valve2d's laws) runs it once. Reported:
   periods from t = 10 ms on.
 
 The certified step (sim/model.py DEFAULT_TIMESTEP_S) must hold NRMSE <= 0.5 % and the
-phase within 1 deg at 300 Hz for every case marked "certified". coupling_backlash under
-PWM makes the nearly free spool (B_s = 0) rattle in the play; where that motion is chaotic
-(nearby trajectories separating e-fold per ms: two integrations of the oracle itself at
-rtol 1e-9 and 1e-10 disagree) the trace is not a measure of the integrator and only the
-first harmonic is compared: the case is marked "harmonic". Writes
-benchmarks/results/accuracy.md and prints it.
+phase within 1 deg at 300 Hz for every case. coupling_backlash under PWM makes the nearly
+free spool (B_s = 0) rattle in the play, a motion that can be chaotic or sensitive: for
+every backlash case the oracle is also run with b_l 0.1 % larger, and where that moves the
+oracle's own trace by more than 0.1 % NRMSE the trace is no measure of an integrator and
+only the first harmonic (amplitude within 0.5 %, phase within 1 deg) is judged (the row
+says "harmonic" and gives that sensitivity); where even the oracle's first harmonic moves by
+more than half those tolerances (or the command is a step), no claim is made ("chaotic").
+Writes benchmarks/results/accuracy.md and prints it.
 """
 from __future__ import annotations
 
@@ -39,6 +41,7 @@ DTS = (100e-6, 62.5e-6, 50e-6, 25e-6)
 TOLERANCE = 0.005        # NRMSE
 PHASE_TOLERANCE = 1.0    # deg
 SINE_S, STEP_S = 0.04, 0.02
+REVERSAL = "reversal 100 % at 0.3 ms (valve rig)"
 
 # every effect of docs/physics.md 6 at a typical value (the values of tests/test_rest_state.py)
 TYPICAL = {
@@ -65,14 +68,14 @@ def commands(stroke):
         "step 10 %": (Step(0.1 * stroke), STEP_S, None),
         "step 25 %": (Step(0.25 * stroke), STEP_S, None),
         "step 100 %": (Step(stroke), STEP_S, None),
-        "reversal 100 % at 0.3 ms (valve rig)": (None, 0.002, None),
+        REVERSAL: (None, 0.002, None),
     }
 
 
 def cases(quick: bool):
     """(label, effects {name: params}, command label, experiment, mode, kind); kind is
-    'certified' (NRMSE and phase must hold), 'harmonic' (chaotic trace: first harmonic only)
-    or 'shown' (reported, no claim)."""
+    'certified' (NRMSE and phase must hold), 'backlash' (the trace if the oracle is not
+    sensitive, else the first harmonic) or 'shown' (reported, no claim)."""
     nominal = ["sine 10 % 300 Hz", "sine 25 % 300 Hz", "sine 100 % 300 Hz", "sine 10 % 150 Hz",
                "step 10 %", "step 25 %", "step 100 %"]
     if quick:
@@ -82,9 +85,7 @@ def cases(quick: bool):
     per_effect = ["sine 25 % 300 Hz", "sine 10 % 150 Hz", "step 25 %"] if not quick else ["sine 25 % 300 Hz"]
     for name, params in TYPICAL.items():
         for c in per_effect:
-            kind = "certified"
-            if name == "coupling_backlash" and c.startswith("sine 10 %"):
-                kind = "harmonic"
+            kind = "backlash" if name == "coupling_backlash" else "certified"
             out.append((name, {name: params}, c, "digital", "pwm", kind))
     # the strong frictions: stick-slip under the PWM dither
     out.append(("rotary_friction T_f = 16 mN m", {"rotary_friction": {"T_f": 0.016}}, "sine 10 % 150 Hz",
@@ -95,14 +96,17 @@ def cases(quick: bool):
                 {"breakaway_friction": {"T_s": 0.02, "T_f": 0.01, "w_s": 0.05}}, "sine 10 % 150 Hz",
                 "digital", "pwm", "certified"))
     if not quick:
-        out.append(("coupling_backlash 0.5 deg, field held", {"coupling_backlash": {"b_l": math.radians(0.5)}},
-                    "sine 25 % 300 Hz", "digital", "smooth", "certified"))
+        for c in ("sine 25 % 300 Hz", "step 10 %", "step 25 %"):
+            out.append(("coupling_backlash 0.5 deg", {"coupling_backlash": {"b_l": math.radians(0.5)}}, c,
+                        "digital", "pwm", "backlash"))
         out.append(("coupling_backlash 0.5 deg", {"coupling_backlash": {"b_l": math.radians(0.5)}},
-                    "sine 25 % 300 Hz", "digital", "pwm", "harmonic"))
+                    "sine 25 % 300 Hz", "digital", "smooth", "backlash"))
+        out.append(("coupling_backlash 0.1 deg", {"coupling_backlash": {"b_l": math.radians(0.1)}}, "step 25 %",
+                    "digital", "pwm", "backlash"))
         out.append(("oil_compressibility 3e8 Pa, valve rig", {"oil_compressibility": {"bulk_modulus": 3e8}},
                     "step 10 %", "valve", "pwm", "certified"))
-        out.append(("cavitation, valve rig", {"cavitation": {}}, "reversal 100 % at 0.3 ms (valve rig)",
-                    "valve", "pwm", "shown"))
+        out.append(("cavitation, valve rig", {"cavitation": {}}, REVERSAL, "valve", "pwm", "certified"))
+        out.append(("nominal, valve rig", {}, REVERSAL, "valve", "pwm", "shown"))
     return out
 
 
@@ -134,7 +138,7 @@ def run_case(case):
     eff = tuple(Effect(n, p) for n, p in effects.items())
     auto = build_model(PAPER, eff, experiment)[0].opt.timestep
     dts = sorted({*DTS, auto}, reverse=True)
-    if label.startswith("cavitation"):
+    if cmd_label == REVERSAL:
         dts = sorted({*DTS, auto, 10e-6, 5e-6, 1e-6}, reverse=True)
     results, runnable = {}, []
     for dt in dts:
@@ -150,6 +154,17 @@ def run_case(case):
     o = oracle.oracle_simulate(PAPER, command, duration, t_eval, experiment=experiment, effects=effects,
                                mode=mode, breakpoints=breakpoints)
     oracle_cpu = time.process_time() - t0
+    sensitivity, harmonic_sensitivity = None, None
+    if kind == "backlash":   # the oracle's own trace under a 0.1 % change of the play
+        wider = {"coupling_backlash": {"b_l": 1.001 * effects["coupling_backlash"]["b_l"]}}
+        o2 = oracle.oracle_simulate(PAPER, command, duration, t_eval, experiment=experiment, effects=wider,
+                                    mode=mode, breakpoints=breakpoints)
+        sensitivity = max(oracle.nrmse(o2.theta, o.theta), oracle.nrmse(o2.x, o.x))
+        if freq:   # and of its first harmonic
+            h1 = [_harmonic(t_eval, getattr(o, k), freq) for k in ("theta", "x")]
+            h2 = [_harmonic(t_eval, getattr(o2, k), freq) for k in ("theta", "x")]
+            harmonic_sensitivity = (max(abs(abs(b) / abs(a) - 1) for a, b in zip(h1, h2)),
+                                    max(abs(math.degrees(np.angle(b / a))) for a, b in zip(h1, h2)))
     for dt, r in zip(runnable, sims):
         row = {}
         for signal in ("theta", "x"):
@@ -162,13 +177,26 @@ def run_case(case):
                 h_sim, h_ref = _harmonic(r.t, sim, freq), _harmonic(r.t, ref, freq)
                 row[signal + "_phase"] = math.degrees(np.angle(h_sim / h_ref))
                 row[signal + "_amp"] = abs(h_sim) / abs(h_ref) - 1.0
-        if label.startswith("cavitation"):
+        if cmd_label == REVERSAL and "cavitation" in effects:
             row["cavity"] = float(r.extras["cavity_volume"].max() / max(o.cavity_volume.max(), 1e-300) - 1.0)
             row["p_min"] = float(r.chamber_pressure.min())
         row["substeps"] = int(build_model(PAPER, eff, experiment, dt)[1].numerics["substeps"])
         results[dt] = row
     return {"case": case, "auto": auto, "results": results, "oracle_cpu": oracle_cpu,
-            "oracle_p_min": float(o.chamber_pressure.min())}
+            "oracle_p_min": float(o.chamber_pressure.min()), "sensitivity": sensitivity,
+            "harmonic_sensitivity": harmonic_sensitivity}
+
+
+def _judged_by_harmonic(res):
+    return res["case"][5] == "backlash" and res["sensitivity"] > 1e-3
+
+
+def _chaotic(res):
+    """A backlash case the oracle itself cannot fix even through its first harmonic."""
+    if not _judged_by_harmonic(res):
+        return False
+    hs = res["harmonic_sensitivity"]
+    return hs is None or hs[0] > 0.5 * TOLERANCE or hs[1] > 0.5 * PHASE_TOLERANCE
 
 
 def _verdict(res, dt):
@@ -176,20 +204,20 @@ def _verdict(res, dt):
     row = res["results"].get(dt, {})
     if "error" in row:
         return "refused"
-    if kind == "shown":
-        return "-"
+    if kind == "shown" or _chaotic(res):
+        return "chaotic: no claim" if kind != "shown" else "-"
     worst = max(row.get("theta", 0.0), row.get("x", 0.0))
     phase = max(abs(row.get("theta_phase", 0.0)), abs(row.get("x_phase", 0.0)))
     amp = max(abs(row.get("theta_amp", 0.0)), abs(row.get("x_amp", 0.0)))
-    if kind == "harmonic":
+    if _judged_by_harmonic(res):
         return "ok (harmonic)" if amp <= TOLERANCE and phase <= PHASE_TOLERANCE else "FAILS (harmonic)"
     return "ok" if worst <= TOLERANCE and phase <= PHASE_TOLERANCE else "FAILS"
 
 
-def _cell(row, kind):
+def _cell(row, harmonic):
     if "error" in row:
         return "refused"
-    if kind == "harmonic":
+    if harmonic:
         amp = max(abs(row.get("theta_amp", 0.0)), abs(row.get("x_amp", 0.0)))
         phase = max(abs(row.get("theta_phase", 0.0)), abs(row.get("x_phase", 0.0)))
         return f"h1 {100 * amp:.2f} % / {phase:.2f} deg"
@@ -220,8 +248,9 @@ def main(argv=None):
     lines = ["# Accuracy against the independent oracle (tests/oracle.py)", "",
              f"Certified step: {cert * 1e6:g} us (sim/model.py DEFAULT_TIMESTEP_S). Each cell: NRMSE of the "
              "measured theta / x [%] against the oracle over the whole run (x only on the valve rig); "
-             "'harmonic' rows: the first harmonic's amplitude error [%] / phase error [deg] (the trace is "
-             "chaotic, see the script's docstring). 'auto' is the step valve2d chooses for the case "
+             "'harmonic' rows: the first harmonic's amplitude error [%] / phase error [deg] (a backlash "
+             "trace the oracle itself cannot fix, see the script's docstring). 'auto' is the step valve2d "
+             "chooses for the case "
              "(smaller than the certified one only with oil_compressibility) with its rotation "
              "substeps; the verdict is at that step: NRMSE <= 0.5 % and |phase| <= 1 deg at the "
              "command frequency.", "",
@@ -231,21 +260,29 @@ def main(argv=None):
     for res in results:
         label, effects, cmd_label, experiment, mode, kind = res["case"]
         auto = res["auto"]
-        cells = [_cell(res["results"][dt], kind) for dt in DTS]
+        harmonic = _judged_by_harmonic(res)
+        cells = [_cell(res["results"][dt], harmonic) for dt in DTS]
         row = res["results"].get(auto, {})
         phase = ""
         if "x_phase" in row:
             phase = (f"{row['theta_phase']:+.3f} / " if "theta_phase" in row else "") + f"{row['x_phase']:+.3f}"
         name = label + (" (smooth)" if mode == "smooth" else "")
+        if res["sensitivity"] is not None:
+            tail = ": harmonic" if harmonic else ""
+            if res["harmonic_sensitivity"] is not None and harmonic:
+                a, ph = res["harmonic_sensitivity"]
+                tail += f" {100 * a:.2g} % / {ph:.2g} deg"
+            name += f" [oracle moves {100 * res['sensitivity']:.2g} % for 0.1 % of b_l{tail}]"
         lines.append(f"| {name} | {cmd_label} | " + " | ".join(cells) +
-                     f" | {auto * 1e6:.4g} ({row.get('substeps', '-')}) | {_cell(row, kind)} | {phase} | "
+                     f" | {auto * 1e6:.4g} ({row.get('substeps', '-')}) | {_cell(row, harmonic)} | {phase} | "
                      f"{_verdict(res, auto)} |")
-    cav = [r for r in results if r["case"][0].startswith("cavitation")]
+    cav = [r for r in results if r["case"][2] == REVERSAL and r["case"][1]]
     if cav:
         res = cav[0]
         lines += ["", "## Cavitation on the valve rig (an abrupt imposed reversal, docs/physics.md 6.2)", "",
                   f"The oracle's chamber reaches p_v = {res['oracle_p_min'] / 1e6:.3g} MPa; the ~20 us suction "
-                  "through hole B needs a fine step (no automatic choice: digital runs never cavitate).", "",
+                  "through hole B needs a fine step: with cavitation on the valve rig the automatic step is "
+                  f"{res['auto'] * 1e6:g} us (sim/model.py CAVITATION_TIMESTEP_S; digital runs never cavitate).", "",
                   "| dt [us] | NRMSE x [%] | cavity peak vs oracle [%] | min p_c [MPa] |", "|---|---|---|---|"]
         for dt in sorted(res["results"], reverse=True):
             row = res["results"][dt]
@@ -256,7 +293,8 @@ def main(argv=None):
     lines += ["", f"{len(results)} cases; oracle CPU {sum(r['oracle_cpu'] for r in results):.0f} s; "
               f"wall {wall:.0f} s with {args.jobs} job(s)."]
     failing = [r for r in results if _verdict(r, r["auto"]).startswith("FAILS")]
-    lines.append(f"Cases failing at their automatic step: {len(failing)}.")
+    chaotic = [r for r in results if _verdict(r, r["auto"]) == "chaotic: no claim"]
+    lines.append(f"Cases failing at their automatic step: {len(failing)}; chaotic (no claim): {len(chaotic)}.")
     write_result("accuracy", "\n".join(lines))
 
 

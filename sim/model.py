@@ -226,6 +226,8 @@ def default_timestep(setup: PhysicsSetup) -> float:
     period), or with oil_compressibility the largest T/n that resolves the oil column at
     the smallest chamber, omega_h dt <= 0.2 (the slide's implicit step is only first-order
     accurate there; measured: at omega_h dt = 0.84 the x error exceeds the effect itself),
+    or with cavitation on the valve rig at most CAVITATION_TIMESTEP_S (an abrupt imposed
+    reversal opens a ~20 us cavity; digital runs never cavitate: docs/physics.md 6.2),
     and always within 0.9 of the stability limit (stability_limit: a valve far from the
     default set, e.g. a voltage_drive with a tiny inductance). The effects whose rotation
     needs a finer step (frictions on the spool, backlash) get substeps of the rotation
@@ -234,12 +236,15 @@ def default_timestep(setup: PhysicsSetup) -> float:
     wanted = DEFAULT_TIMESTEP_S
     if setup.numerics["oil_compressible"] > 0.5:
         wanted = min(wanted, _RUNG_MODE_ACCURACY / stiffest_oil_column(setup.params))
+    if setup.numerics["cavitation"] > 0.5 and setup.numerics["valve_experiment"] > 0.5:
+        wanted = min(wanted, CAVITATION_TIMESTEP_S)
     wanted = min(wanted, 0.9 * stability_limit(setup)[0])   # an unusual valve's stiff mode
     if setup.backlash > 0.0:   # at most MAX_SUBSTEPS substeps of the rotation (a stiff coupling)
         wanted = min(wanted, MAX_SUBSTEPS * _RUNG_MODE_ACCURACY / coupling_torsion_frequency(setup.params))
     return T / max(2, math.ceil(T / wanted - 1e-9))
 
 
+CAVITATION_TIMESTEP_S = 5e-6   # measured: a full-stroke imposed reversal, x 0.24 % off the oracle (1.5 % at 50 us)
 FRICTION_SUBSTEP_S = 25e-6   # largest substep of the rotation with a spool friction on (measured)
 MAX_SUBSTEPS = 8             # the MJCF's userdata holds the inputs of this many
 

@@ -64,7 +64,6 @@ def _declare(lib: ctypes.CDLL) -> None:
         "v2d_chamber_pressure_step_cavitating": (d, [p(BridgeParams), d, d, d, d, d, d, d, d, p(d)]),
         "v2d_breakaway_friction": (d, [d, d, d, d, p(d)]),
         "v2d_dead_zone": (d, [d, d]),
-        "v2d_dead_zone_kink_correction": (d, [d, d, d]),
         "v2d_clearance_geometry": (None, [d, d, d, d, p(d), p(d), p(d)]),
         "v2d_phase_currents": (None, [d, d, p(d), p(d), p(d), p(d), p(d)]),
         "v2d_back_emf": (None, [d, ctypes.c_int, d, d, p(d)]),

@@ -24,7 +24,7 @@ P = PAPER
 STROKE = P.full_stroke
 DURATION_S = 0.02
 COMMANDS = {"sine-25pct-150Hz": Sine(0.25 * STROKE, 150.0), "step-25pct": Step(0.25 * STROKE)}
-TOLERANCE = 0.005           # NRMSE against the oracle at the default timestep
+TOLERANCE = 0.005           # NRMSE against the oracle at the certified timestep
 EFFECT_TOLERANCE = 0.10     # the effect's own change, reproduced to this fraction of its size
 
 # each new effect at a typical value
@@ -89,7 +89,7 @@ def test_backlash_step_matches_the_oracle(b_l):
 
 def test_backlash_sine_with_the_field_held_matches_the_oracle():
     """In smooth mode the play is crossed twice a period without rattling (measured: 1 us and
-    0.5 us runs agree to 2e-4): trace by trace at the default step."""
+    0.5 us runs agree to 2e-4): trace by trace at the certified step."""
     effect = Effect("coupling_backlash", {"b_l": 0.5 * math.pi / 180})
     command = COMMANDS["sine-25pct-150Hz"]
     r, base = simulate_batch([Run(command, DURATION_S, effects=(effect,), mode="smooth"),

@@ -241,18 +241,42 @@ def test_cavitating_pressure_complementarity():
             assert nxt == pytest.approx(expected, rel=1e-9) and nxt > 0.0
 
 
-def test_dead_zone_kink_correction_is_the_exact_mean_over_the_step_window():
-    """<dz(phi0 + s dphi)> over s in [-1/2, 1/2] minus dz(phi0) (quadrature here); zero on a
-    step that crosses no edge of the play."""
+def test_dead_zone_kink_correction_is_the_exact_hat_mean_over_the_step_window():
+    """<dz(phi0 + s dphi)> over s in [-1, 1] with the hat weight 1 - |s|, minus dz(phi0)
+    (quadrature here); zero on a step that crosses no edge of the play."""
     from scipy.integrate import quad
 
     a = 0.01
     for phi0, dphi in ((0.0099, 4e-4), (0.0101, -4e-4), (-0.0102, 6e-4), (0.0, 0.03), (0.005, 1e-3),
                        (0.02, -1e-3), (0.0099, -4e-4)):
-        mean = quad(lambda s: laws.dead_zone(phi0 + s * dphi, a), -0.5, 0.5, points=[
-            (k * a - phi0) / dphi for k in (-1, 1) if abs((k * a - phi0) / dphi) < 0.5], epsabs=1e-14, epsrel=1e-12)[0]
+        kinks = sorted({0.0, *[(k * a - phi0) / dphi for k in (-1, 1) if abs((k * a - phi0) / dphi) < 1.0]})
+        mean = quad(lambda s: (1 - abs(s)) * laws.dead_zone(phi0 + s * dphi, a), -1.0, 1.0, points=kinks,
+                    epsabs=1e-15, epsrel=1e-12)[0]
         expected = mean - laws.dead_zone(phi0, a)
-        got = library().v2d_dead_zone_kink_correction(phi0, dphi, a)
+        got = library().v2d_dead_zone_hat_correction(phi0, dphi, a)
         assert got == pytest.approx(expected, rel=1e-9, abs=1e-16)
-    assert library().v2d_dead_zone_kink_correction(0.005, 1e-3, a) == 0.0      # inside, no edge
-    assert library().v2d_dead_zone_kink_correction(0.02, -1e-3, a) == 0.0      # engaged, no edge
+    assert library().v2d_dead_zone_hat_correction(0.005, 1e-3, a) == 0.0      # inside, no edge
+    assert library().v2d_dead_zone_hat_correction(0.02, -1e-3, a) == 0.0      # engaged, no edge
+
+
+@pytest.mark.parametrize("law", ["coulomb", "breakaway"])
+def test_friction_work_is_the_antiderivative_of_the_torque(law):
+    """W(w) = integral of T (the frictions' work per angle, docs/physics.md 8): its central
+    difference is the torque law, and W(w1) - W(w0) its quadrature."""
+    from scipy.integrate import quad
+
+    lib = library()
+    if law == "coulomb":
+        F, scale = 0.016, 0.01
+        work = lambda w: lib.v2d_coulomb_work(F, w, scale)  # noqa: E731
+        torque = lambda w: lib.v2d_coulomb(F, w, scale, None)  # noqa: E731
+    else:
+        T_s, T_f, w_s = 7.5e-3, 5e-3, 0.1
+        work = lambda w: lib.v2d_breakaway_friction_work(T_s, T_f, w_s, w)  # noqa: E731
+        torque = lambda w: laws.breakaway_friction(T_s, T_f, w_s, w)[0]  # noqa: E731
+    for w in (-3.0, -0.05, -0.004, 0.0, 0.002, 0.03, 0.4, 12.0):
+        d = 1e-7
+        assert (work(w + d) - work(w - d)) / (2 * d) == pytest.approx(torque(w), rel=1e-6, abs=1e-10)
+    for w0, w1 in ((-0.5, 0.3), (0.001, 0.02), (2.0, -2.0)):
+        expected = quad(torque, w0, w1, points=[0.0] if w0 * w1 < 0 else None, epsabs=1e-15, epsrel=1e-12)[0]
+        assert work(w1) - work(w0) == pytest.approx(expected, rel=1e-9, abs=1e-15)

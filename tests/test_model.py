@@ -28,7 +28,7 @@ MODEL_EFFECTS = (
     Effect("clearance_leakage", {"G_l": 1e-14}), Effect("spool_friction", {"F_c": 5.0}),
 )
 # the fidelity options of docs/physics.md 6.2 that enter the model, at typical values, together
-# (voltage_drive excludes coil_lag; backlash sets a finer default step)
+# (voltage_drive excludes coil_lag; backlash takes rotation substeps)
 FIDELITY_EFFECTS = (
     Effect("flow_force", {}), Effect("laminar_transition", {"Re_c": 150.0}),
     Effect("clearance_geometry", {"l_land": 5e-3}),

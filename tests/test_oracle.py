@@ -7,8 +7,9 @@ opening and closing; the spool mass kept and the incompressible chamber pressure
 by brentq at every RHS call), starting at the rest state of section 7. Agreement is
 NRMSE = RMS(sim - oracle) / RMS(oracle) over the run.
 
-Measured (default dt = 25 us, 50 ms of valve time):
-25 % sine at 150 Hz: theta 1.3e-3, x 4.0e-4; 25 % step: theta 1.4e-4, x 5.7e-5.
+Measured (the certified dt = 50 us, 50 ms of valve time):
+25 % sine at 150 Hz: theta 2.7e-4, x 2.8e-4; 25 % step: theta 7.8e-5, x 3.3e-5
+(at 25 us before issue 10's numerics: 1.3e-3, 4.0e-4; 1.4e-4, 5.7e-5).
 
 The second half checks the oracle alone, without the simulator: the flow force at a held
 opening, the laminar law and its turbulent limit, the annulus leak and Couette shear,

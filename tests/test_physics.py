@@ -234,6 +234,95 @@ def test_pwm_averaging_converges_in_the_timestep():
 
 
 # ---------------------------------------------------------------------------
+# the numerics of docs/physics.md 8 against exact solutions
+# ---------------------------------------------------------------------------
+def test_coupling_torsion_runs_at_its_exact_frequency_at_the_certified_step():
+    """Gautschi's twist armature (valve_step.h): the free torsional mode of the coupling,
+    w_t = sqrt(k_t (1/J_r + 1/J_s)) (2.7 kHz, w_t h = 0.85 at 50 us), runs at w_t in the
+    leapfrog step (plain symplectic Euler: 2 asin(w_t h/2)/h, 3 % fast), for a soft coupling
+    too; undamped, no stepper torque (T_m = 1e-6), from a twist at rest."""
+    import mujoco
+
+    from valve2d.sim.model import DEFAULT_TIMESTEP_S, build_model
+
+    for k_t in (P.k_t, 5.0):
+        p = P.replace(T_m=1e-6, B_r=0.0, c_t=0.0, k_t=k_t)
+        m, _ = build_model(p)
+        h = m.opt.timestep
+        assert h == DEFAULT_TIMESTEP_S
+        d = mujoco.MjData(m)
+        rotor, spool = m.joint("rotor").qposadr[0], m.joint("spool_rotation").qposadr[0]
+        twist0 = 1e-4
+        d.qpos[rotor], d.qpos[spool] = twist0 * p.J_s / p.J_g, -twist0 * p.J_r / p.J_g
+        d.userdata[2:4] = 1.0, 0.0
+        n = 4000
+        twist = np.empty(n)
+        for i in range(n):
+            mujoco.mj_step(m, d)
+            twist[i] = d.qpos[rotor] - d.qpos[spool]
+        t = np.arange(1, n + 1) * h
+        w_t = math.sqrt(k_t * (1 / p.J_r + 1 / p.J_s))
+        w_fit = curve_fit(lambda tt, a, b, w: a * np.cos(w * tt) + b * np.sin(w * tt), t, twist,
+                          p0=[twist0, 0.0, w_t])[0][2]
+        assert w_fit == pytest.approx(w_t, rel=1e-6)
+
+
+@pytest.mark.parametrize("tau_e", [0.0, 1e-4])
+def test_drive_inputs_are_the_exact_hat_means_of_the_currents(tau_e):
+    """laws.phase_current_hat_means (the plugin's input, docs/physics.md 8): the hat-weighted
+    window means of (cos, sin)(Z theta_m) over a PWM schedule, and with coil_lag of the lagged
+    currents i' = (i_cmd - i)/tau_e from the rest phasor at t = 0, against quadrature of the
+    currents integrated here (scipy solve_ivp, piece by piece)."""
+    from scipy.integrate import quad, solve_ivp
+
+    command = Sine(0.3 * STROKE, 700.0)
+    rest = 2 * P.dtheta + 0.4 * P.dtheta
+    sched = RateLimitedMicrostepper.from_parameters(P).schedule(command, 0.004, rest)
+    bp, values = sched.breakpoints, sched.values
+
+    def field(t):
+        return values[max(0, np.searchsorted(bp, t, side="right") - 1)]
+
+    za = P.Z * rest
+    rest_phasor = (math.cos(za), math.sin(za))
+    pieces = [(max(a, 0.0), b, v) for a, b, v in zip(bp[:-1], bp[1:], values[:-1]) if b > 0.0]
+    dense = []
+    if tau_e > 0.0:
+        y = np.array(rest_phasor)
+        for a, b, v in pieces:
+            if b <= a:
+                continue
+            cmd = np.array([math.cos(P.Z * v), math.sin(P.Z * v)])
+            sol = solve_ivp(lambda t, i: (cmd - i) / tau_e, (a, b), y, rtol=1e-12, atol=1e-14, dense_output=True)
+            dense.append((a, b, sol.sol))
+            y = sol.y[:, -1]
+
+    def current(t, k):
+        if tau_e == 0.0:
+            v = field(t)
+            return math.cos(P.Z * v) if k == 0 else math.sin(P.Z * v)
+        if t < 0.0:
+            return rest_phasor[k]
+        for a, b, sol in dense:
+            if a <= t <= b:
+                return sol(t)[k]
+        return dense[-1][2](dense[-1][1])[k]
+
+    h = 50e-6
+    centres = np.array([0.0, 3.3e-4, 1.02e-3, 2.5e-3, 3.2e-3])
+    got = laws.phase_current_hat_means(np.append(bp, np.inf), values, P.Z, tau_e, rest_phasor, centres, h)
+    for c, row in zip(centres, got):
+        kinks = [b for b in bp if c - h < b < c + h] + [c] + ([0.0] if c - h < 0.0 < c + h else [])
+        for k in (0, 1):
+            expected = quad(lambda t: (h - abs(t - c)) / h**2 * current(t, k), c - h, c + h, points=sorted(kinks),
+                            epsabs=1e-13, epsrel=1e-11, limit=200)[0]
+            assert row[k] == pytest.approx(expected, abs=1e-9)
+        angle = quad(lambda t: (h - abs(t - c)) / h**2 * field(t), c - h, c + h, points=sorted(kinks),
+                     epsabs=1e-14, limit=200)[0]
+        assert row[2] == pytest.approx(angle, abs=1e-12)
+
+
+# ---------------------------------------------------------------------------
 # slip detection (|Z (theta_m - theta_r)| > pi)
 # ---------------------------------------------------------------------------
 def test_no_slip_for_the_nominal_set():
@@ -419,8 +508,8 @@ def test_oil_compressibility_hydraulic_resonance():
 
 def test_oil_compressibility_resolved_at_the_default_timestep():
     """With oil_compressibility on and no dt given, the timestep resolves the oil
-    column (omega_h dt <= 0.2; at the 25 us default omega_h dt = 0.84 here and the x
-    error exceeded the effect itself)."""
+    column (omega_h dt <= 0.2; at 25 us omega_h dt = 0.84 here and the x error exceeded
+    the effect itself; the certified 50 us would be 1.7)."""
     G = _compressible_valve_tf(P, OIL_BULK_PA)
     oil = (Effect("oil_compressibility", {"bulk_modulus": OIL_BULK_PA}),)
     r, r0 = simulate_batch([Run(Step(STEP_THETA_RAD), duration=0.005, experiment="valve", effects=oil),

@@ -433,20 +433,6 @@ double v2d_dead_zone(double phi, double a) {
   return 0.0;
 }
 
-/* antiderivative of dz(., a), zero on the dead band */
-static double dead_zone_integral(double phi, double a) {
-  double d = v2d_dead_zone(phi, a);
-  return 0.5 * d * d;
-}
-
-double v2d_dead_zone_kink_correction(double phi0, double dphi, double a) {
-  double lo = phi0 - 0.5 * fabs(dphi), hi = phi0 + 0.5 * fabs(dphi);
-  int crosses = (lo < a && hi > a) || (lo < -a && hi > -a);
-  if (!crosses) return 0.0;
-  double mean = (dead_zone_integral(hi, a) - dead_zone_integral(lo, a)) / (hi - lo);
-  return mean - v2d_dead_zone(phi0, a);
-}
-
 /* second antiderivative of dz(., a), zero on the dead band */
 static double dead_zone_integral2(double phi, double a) {
   double d = v2d_dead_zone(phi, a);

@@ -1,7 +1,7 @@
 /* The physics laws of the 2D digital servo valve, in one place.
  *
  * Every law the simulator uses is defined here once, in C, so that the MuJoCo
- * actuator plugin (valve_plugin.c) and the Python side (valve2d.sim.laws, via
+ * plugin (valve_plugin.c) and the Python side (valve2d.sim.laws, via
  * ctypes) evaluate the very same code. Equations are those of docs/physics.md; the
  * paper's equation numbers are given where the paper has one.
  *
@@ -169,23 +169,14 @@ double v2d_breakaway_friction_work(double T_s, double T_f, double w_s, double w)
  * The coupling's spring torque is k_t dz(theta_r - theta, b_l/2). */
 double v2d_dead_zone(double phi, double a);
 
-/* The dead zone's kink averaged over a step, coupling_backlash (the treatment of a
- * PWM edge inside a step, applied to the edges of the play). MuJoCo's semi-implicit
- * Euler applies the force evaluated at phi0 over the window [t - h/2, t + h/2] of the
- * staggered velocities; with the twist moving linearly by dphi over that window the
- * kink's exact contribution is
- *   <dz(phi0 + s dphi)>_{s in [-1/2, 1/2]} - dz(phi0),
- * zero unless an edge +-a lies in the window. Added to the spring at phi0, it makes
- * the impulse of a step that crosses an edge exact for that motion and leaves every
- * other step to the integrator. */
-double v2d_dead_zone_kink_correction(double phi0, double dphi, double a);
-
-/* The same kink's correction for the leapfrog reading of the step (docs/physics.md 8):
- * a force evaluated at phi0 moves the positions as the hat-weighted mean over
- * [t - h, t + h] (weight 1 - |s|, s in [-1, 1]); with the twist moving by dphi per
- * step,
+/* The dead zone's kink averaged over a step, coupling_backlash (the treatment of a PWM
+ * edge inside a step, applied to the edges of the play; docs/physics.md 8): in the leapfrog
+ * reading of MuJoCo's semi-implicit Euler a force evaluated at phi0 moves the positions as
+ * its hat-weighted mean over [t - h, t + h] (weight 1 - |s|, s in [-1, 1]); with the twist
+ * moving by dphi per step, the kink's exact contribution is
  *   <dz(phi0 + s dphi)>_hat - dz(phi0),
- * zero unless an edge +-a lies within phi0 +- |dphi|. */
+ * zero unless an edge +-a lies within phi0 +- |dphi|. Added to the spring at phi0 it makes
+ * a step that crosses an edge exact for that motion and leaves every other step alone. */
 double v2d_dead_zone_hat_correction(double phi0, double dphi, double a);
 
 /* Laminar annulus leak and Couette shear of the land's oil film,

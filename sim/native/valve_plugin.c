@@ -1,15 +1,17 @@
-/* MuJoCo actuator plugin "valve2d.valve": the stepper torque law, the coupling and the
- * hydraulic-bridge force of the 2D digital servo valve, at C speed.
+/* MuJoCo passive-force plugin "valve2d.valve": the stepper torque law, the coupling and
+ * the hydraulic-bridge force of the 2D digital servo valve, at C speed.
  *
- * One plugin instance drives three actuators of models/valve2d/valve.xml:
- *   stepper        (rotor hinge)      T_e (ideal, coil_lag or voltage_drive
- *                                     currents) + detent - coupling       docs/physics.md 2, 6
- *   bridge         (spool slide)      A_L p_c - A_R p_s - F_c + F_flow,x  docs/physics.md 3, 6
- *   spool_torque   (spool hinge)      coupling, rotary and breakaway frictions, -T_L,
- *                                     T_flow,theta (not on the valve rig) docs/physics.md 2, 6
- * The chamber pressure follows continuity (turbulent or laminar_transition
- * orifices, leaks), the compressible oil column, and cavitation's clamp at p_v
- * with the cavity volume as a state (docs/physics.md 6.2).
+ * One plugin instance (no actuators) adds to qfrc_passive the forces on the three joints of
+ * models/valve2d/valve.xml:
+ *   rotor            T_e (ideal, coil_lag or voltage_drive currents) + detent
+ *                    - coupling - B_r theta_r'                         docs/physics.md 2, 6
+ *   spool_rotation   coupling, rotary and breakaway frictions, -T_L,
+ *                    T_flow,theta (not on the valve rig), -B_s theta'  docs/physics.md 2, 6
+ *   spool_slide      A_L p_c - A_R p_s - F_c + F_flow,x                docs/physics.md 3, 6
+ * as the forces that land MuJoCo's semi-implicit Euler update on the velocities of the
+ * plugin's own step. The chamber pressure follows continuity (turbulent or
+ * laminar_transition orifices, leaks), the compressible oil column, and cavitation's clamp
+ * at p_v with the cavity volume as a state (docs/physics.md 6.2).
  *
  * Inputs (mjData.userdata, written by valve2d.sim.simulate for every step):
  *   [0] field_angle: mean field angle theta_m over the step's window (slip check);

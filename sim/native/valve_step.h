@@ -1,5 +1,5 @@
 /* One integration step of the 2D digital servo valve: the numerics (not the
- * physics) of docs/physics.md section 8, shared by the MuJoCo actuator plugin
+ * physics) of docs/physics.md section 8, shared by the MuJoCo plugin
  * (valve_plugin.c) and the plain fixed-step C integrator (v2d_fixed_step_run,
  * the benchmarks' engine-free peer).
  *
