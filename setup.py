@@ -1,4 +1,4 @@
-"""Build the valve2d MuJoCo actuator plugin (C) against the installed MuJoCo.
+"""Build the valve2d MuJoCo plugin (C) against the installed MuJoCo.
 
 The plugin is an ordinary shared library (no Python C-API): valve2d loads it
 with ctypes after MuJoCo's own library, and its constructor registers the

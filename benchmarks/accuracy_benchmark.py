@@ -36,25 +36,13 @@ from report import write_result  # benchmarks/report.py
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests"))
+from test_rest_state import TYPICAL  # noqa: E402  every effect of docs/physics.md 6 at a typical value
 
 DTS = (100e-6, 62.5e-6, 50e-6, 25e-6)
 TOLERANCE = 0.005        # NRMSE
 PHASE_TOLERANCE = 1.0    # deg
 SINE_S, STEP_S = 0.04, 0.02
 REVERSAL = "reversal 100 % at 0.3 ms (valve rig)"
-
-# every effect of docs/physics.md 6 at a typical value (the values of tests/test_rest_state.py)
-TYPICAL = {
-    "rotary_friction": {"T_f": 5e-3}, "load_torque": {"T_L": 0.01}, "detent_torque": {"T_d": 0.01},
-    "coil_lag": {"tau_e": 1e-4}, "coupling_compliance": {"k_t": 5.0}, "clearance_leakage": {"G_l": 2e-14},
-    "supply_pressure": {"p_s": 7e6}, "oil_compressibility": {"bulk_modulus": 1.4e9},
-    "spool_friction": {"F_c": 5.0}, "sensor_delay": {"tau_x": 1e-4, "tau_theta": 2e-4},
-    "sensor_gain": {"k_x": 1.05, "k_theta": 0.97}, "flow_force": {}, "laminar_transition": {"Re_c": 150.0},
-    "clearance_geometry": {"l_land": 5e-3}, "voltage_drive": {"R_ph": 1.5, "L_ph": 3e-3, "K_e": 0.0},
-    "breakaway_friction": {"T_s": 7.5e-3, "T_f": 5e-3}, "coupling_backlash": {"b_l": 5e-3},
-    "sensor_lowpass": {"f_x": 2000.0, "f_theta": 3000.0}, "cavitation": {},
-}
-
 
 def commands(stroke):
     from valve2d.sim.commands import Sine, Step

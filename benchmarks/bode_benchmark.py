@@ -6,8 +6,9 @@
 2. Speed-up of batching: the same runs in one `simulate_batch` call (rollout
    threads on all cores, equal step counts grouped) against a loop of one run
    per call on one thread.
-3. Accuracy: every point of the default sweep (dt = 25 us) against the same
-   point at a tenfold smaller timestep (goal: within 0.2 dB and 2 deg).
+3. Accuracy: every point of the default sweep (at the certified step,
+   model.DEFAULT_TIMESTEP_S) against the same point at a tenfold smaller timestep
+   (goal: within 0.2 dB and 2 deg).
 
     python benchmarks/bode_benchmark.py  [--quick]
 

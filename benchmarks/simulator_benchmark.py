@@ -169,8 +169,10 @@ def solve_ivp_peer(command, duration, t_eval, rtol):
     y = np.zeros(6)
     theta = np.full(len(t_eval), np.nan)
     x = np.full(len(t_eval), np.nan)
-    for a, b, theta_m in pieces:
-        last = b >= duration - 1e-15
+    for k, (a, b, theta_m) in enumerate(pieces):
+        last = k == len(pieces) - 1
+        if last:   # the last piece runs to the last output time
+            b = max(b, t_eval[-1])
         sel = np.nonzero((t_eval >= a) & ((t_eval <= b) if last else (t_eval < b)))[0]
         times = t_eval[sel]
         if not len(times) or times[-1] < b:
@@ -348,9 +350,9 @@ def main(argv=None):
     lines += ["## Peers at equal accuracy (against tests/oracle.py at rtol 1e-9)", "",
               "Error: max NRMSE of theta and x over the run. valve2d, the fixed-step C loop and the Python "
               f"callback run the same step at dt = {dt * 1e6:g} us (same error); solve_ivp at the loosest "
-              "rtol whose error is no larger than valve2d's. Times: CPU seconds of the whole run (best of "
-              "several); ratio = peer / valve2d.", "",
-              "| case | peer | setting | error [%] | CPU [s] | wall [s] | ratio (CPU) |",
+              "rtol whose error is no larger than valve2d's. Times: of the whole run (valve2d: `simulate`, "
+              "controller and result included), best of several; ratio = peer / valve2d.", "",
+              "| case | peer | setting | error [%] | CPU [ms] | wall [ms] | ratio (CPU) |",
               "|---|---|---|---|---|---|---|"]
     for row in rows:
         t_v = row["valve2d"][0][0]
@@ -361,7 +363,8 @@ def main(argv=None):
                                     f"rtol {row['rtol']:g}")):
             (cpu, wall), e = row[key]
             ratio = "1" if key == "valve2d" else (f"{cpu / t_v:.2g}" if cpu < t_v else f"{cpu / t_v:.0f}")
-            lines.append(f"| {row['case']} | {name} | {setting} | {100 * e:.3f} | {cpu:.4f} | {wall:.4f} | {ratio} |")
+            lines.append(f"| {row['case']} | {name} | {setting} | {100 * e:.3f} | {1e3 * cpu:.3g} | {1e3 * wall:.3g} | "
+                         f"{ratio} |")
     lines.append("")
     write_result("simulator", "\n".join(lines))
 

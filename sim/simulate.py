@@ -13,6 +13,7 @@ import contextlib
 import math
 import os
 import sys
+import threading
 from dataclasses import dataclass, field
 
 import mujoco
@@ -148,17 +149,28 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -
     return results
 
 
+_TIMERS_LOCK = threading.Lock()
+_TIMERS_USERS = [0, None]   # rollouts running, the callback to restore when none is
+
+
 @contextlib.contextmanager
 def _profiling_timers_off():
     """MuJoCo's per-stage profiling timers read the clock twice a stage, about 0.6 us of a
-    1.4 us step of this model (measured; nothing in valve2d reads them): during the rollout
-    mjcb_time is a clock that does not run, then the previous callback is restored."""
-    previous = mujoco.get_mjcb_time()
-    mujoco.set_mjcb_time(library().v2d_no_time)
+    1.4 us step of this model (measured; nothing in valve2d reads them): during the rollouts
+    mjcb_time is a clock that does not run, then the previous callback is restored (counted,
+    so that concurrent calls restore it once, after the last)."""
+    with _TIMERS_LOCK:
+        if _TIMERS_USERS[0] == 0:
+            _TIMERS_USERS[1] = mujoco.get_mjcb_time()
+            mujoco.set_mjcb_time(library().v2d_no_time)
+        _TIMERS_USERS[0] += 1
     try:
         yield
     finally:
-        mujoco.set_mjcb_time(previous)
+        with _TIMERS_LOCK:
+            _TIMERS_USERS[0] -= 1
+            if _TIMERS_USERS[0] == 0:
+                mujoco.set_mjcb_time(_TIMERS_USERS[1])
 
 
 def simulate(run: Run) -> SimulationResult:

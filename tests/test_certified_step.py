@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 from oracle import nrmse, oracle_simulate
+from test_rest_state import TYPICAL  # every effect of docs/physics.md 6 at a typical value
 
 from valve2d import PAPER, Effect, Run, Sine, Step, simulate_batch
 from valve2d.sim.effects import VOCABULARY
@@ -24,18 +25,6 @@ TOLERANCE = 0.005
 PHASE_TOLERANCE_DEG = 1.0
 DURATION_S = 0.02
 
-# every effect of docs/physics.md 6 at a typical value (as tests/test_rest_state.py and
-# benchmarks/accuracy_benchmark.py)
-TYPICAL = {
-    "rotary_friction": {"T_f": 5e-3}, "load_torque": {"T_L": 0.01}, "detent_torque": {"T_d": 0.01},
-    "coil_lag": {"tau_e": 1e-4}, "coupling_compliance": {"k_t": 5.0}, "clearance_leakage": {"G_l": 2e-14},
-    "supply_pressure": {"p_s": 7e6}, "oil_compressibility": {"bulk_modulus": 1.4e9},
-    "spool_friction": {"F_c": 5.0}, "sensor_delay": {"tau_x": 1e-4, "tau_theta": 2e-4},
-    "sensor_gain": {"k_x": 1.05, "k_theta": 0.97}, "flow_force": {}, "laminar_transition": {"Re_c": 150.0},
-    "clearance_geometry": {"l_land": 5e-3}, "voltage_drive": {"R_ph": 1.5, "L_ph": 3e-3, "K_e": 0.0},
-    "breakaway_friction": {"T_s": 7.5e-3, "T_f": 5e-3}, "coupling_backlash": {"b_l": 5e-3},
-    "sensor_lowpass": {"f_x": 2000.0, "f_theta": 3000.0}, "cavitation": {},
-}
 SINE = Sine(0.25 * STROKE, 300.0)
 STEP = Step(0.25 * STROKE)
 
