@@ -101,7 +101,7 @@ def fixed_step(m, ctrl, rest=(0.0, 0.0, 0.0, None)):
     return theta, x
 
 
-def step_cost(dt, n_steps=40000, repeats=7, timers=True):
+def step_cost(dt, n_steps=20000, repeats=15, timers=True):
     """CPU and wall seconds per step of the three, timed alternately (best of `repeats` each)
     so that a change of the machine's load hits them alike; with MuJoCo's profiling timers
     (its default) or without them (mjcb_time a clock that does not run, as valve2d's own
@@ -319,13 +319,14 @@ def main(argv=None):
              f"Machine: {os.cpu_count()} cores; MuJoCo {mujoco.__version__}; certified dt = {dt * 1e6:g} us; "
              f"load average (1 min) at the start {load:.2f}. CPU = process time, wall = elapsed; "
              "each the best of several runs.", ""]
-    lines += ["## Per-step cost (one core, rollout, 25 % sine at 150 Hz)", "",
+    lines += ["## Per-step cost (one core, rollout of 20 000 steps of a 25 % sine at 150 Hz, best of 15, "
+              "the three timed in turn)", "",
               "MuJoCo 4 reads the clock twice per pipeline stage for its profiling timers unless "
               "`mjcb_time` is set; valve2d's rollouts set it to a clock that does not run "
               "(sim/simulate.py). Both settings, each for all three:", "",
               "| what | timers on (MuJoCo's default): CPU / wall us a step | timers off (as valve2d runs): "
               "CPU / wall us a step |", "|---|---|---|"]
-    costs = {flag: step_cost(dt, 20000 if args.quick else 40000, timers=flag) for flag in (True, False)}
+    costs = {flag: step_cost(dt, repeats=5 if args.quick else 15, timers=flag) for flag in (True, False)}
     names = {"full": "valve2d: MuJoCo + the valve2d plugin",
              "bare": "bare MJCF (valve.xml without the plugin: MuJoCo's floor)",
              "fixed": "engine-free fixed-step C (the plugin's step, no MuJoCo)"}

@@ -120,7 +120,7 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -
             raise Valve2dError(f"--duration = {run.duration} s must be positive")
         _check_rest_command(run)
         m, setup = build_model(run.params, run.effects, run.experiment, run.dt)
-        n_steps = int(round(run.duration / m.opt.timestep))
+        n_steps = max(1, int(round(run.duration / m.opt.timestep)))   # a run takes at least one step
         rest = rest_state(setup, run.experiment, run.rest_command)
         prepared.append([run, m, setup, None, n_steps, rest])
 
