@@ -1,4 +1,4 @@
-"""Build the valve2d MuJoCo actuator plugin (C) against the installed MuJoCo.
+"""Build the valve2d MuJoCo plugin (C) against the installed MuJoCo.
 
 The plugin is an ordinary shared library (no Python C-API): valve2d loads it
 with ctypes after MuJoCo's own library, and its constructor registers the
@@ -33,7 +33,7 @@ setup(
     ext_modules=[
         Extension(
             "valve2d.sim._valve_native",
-            sources=["sim/native/valve_laws.c", "sim/native/valve_plugin.c",
+            sources=["sim/native/valve_laws.c", "sim/native/valve_step.c", "sim/native/valve_plugin.c",
                      "sim/native/valve_discrepancy.c"],
             include_dirs=["sim/native"],
             extra_compile_args=["-O2", "-std=c11", "-D_DEFAULT_SOURCE"],

@@ -73,9 +73,20 @@ def test_concealed_term_recovered_at_its_port_with_its_shape(results, case):
     assert res.found, res.note
     [entry] = res.entries()
     assert entry["discovered"] is True and "effect" not in entry
-    assert entry["port"] == port and entry["shape"] == shape, entry["words"]
-    for name, value in truth.items():
-        assert entry["params"][name] == pytest.approx(value, rel=0.3), (name, entry["params"])
+    assert entry["shape"] == shape, entry["words"]
+    if entry["port"] != port:
+        # an observationally equivalent port, stated as such: a force on the slide at one
+        # frequency moves x through the bridge's stiffness (2.2e7 N/m) as a line on the x
+        # sensor or a chamber flow at that frequency would, each recording's phase free. The
+        # true port must then be among the equally good alternatives, with its coefficient
+        alternatives = {j.port: j for j in res.equally_good}
+        assert port in alternatives, (entry["words"], sorted(alternatives))
+        assert any(port in alt["ports"] for alt in entry["equally_good"]), entry["equally_good"]   # stated
+        amplitude = abs(alternatives[port].fit.values[0])
+        assert amplitude == pytest.approx(truth["amplitude"], rel=0.3), alternatives[port].fit.values
+    else:
+        for name, value in truth.items():
+            assert entry["params"][name] == pytest.approx(value, rel=0.3), (name, entry["params"])
     # held out: the fit split fitted it, the selection split chose it, the test split only reports it
     fit = entry["fit"]
     assert fit["heldout_nrmse_after"] < fit["heldout_nrmse_before"]

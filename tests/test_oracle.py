@@ -7,8 +7,9 @@ opening and closing; the spool mass kept and the incompressible chamber pressure
 by brentq at every RHS call), starting at the rest state of section 7. Agreement is
 NRMSE = RMS(sim - oracle) / RMS(oracle) over the run.
 
-Measured (default dt = 25 us, 50 ms of valve time):
-25 % sine at 150 Hz: theta 1.3e-3, x 4.0e-4; 25 % step: theta 1.4e-4, x 5.7e-5.
+Measured (the certified dt = 50 us, 50 ms of valve time):
+25 % sine at 150 Hz: theta 2.7e-4, x 2.8e-4; 25 % step: theta 7.8e-5, x 3.3e-5
+(at 25 us before issue 10's numerics: 1.3e-3, 4.0e-4; 1.4e-4, 5.7e-5).
 
 The second half checks the oracle alone, without the simulator: the flow force at a held
 opening, the laminar law and its turbulent limit, the annulus leak and Couette shear,
@@ -107,12 +108,10 @@ EFFECT_CASES = {
                             2.5e-6, ("x",)),
     "valve_experiment": (None, "valve", SINE, 0.02, None, ()),
     "smooth_mode": ("smooth", "digital", SINE, 0.02, None, ()),
-    "strong_rotary_friction_pwm": pytest.param(
-        Effect("rotary_friction", {"T_f": 0.02}), "digital", Sine(0.25 * STROKE, 10.0), 0.03, None, ("theta", "x"),
-        marks=pytest.mark.xfail(strict=True, reason=(
-            "at dt = 25 us the PWM dither reverses the spool speed within each step and the "
-            "regularised Coulomb torque is not resolved: theta NRMSE 1.2 % against an effect of "
-            "3.2 %; converges (0.35 % at 12.5 us, 0.04 % at 2.5 us)"))),
+    # the PWM dither reverses the spool's speed within a step: its friction is averaged over each
+    # substep's velocity ramp (docs/physics.md 8)
+    "strong_rotary_friction_pwm": (Effect("rotary_friction", {"T_f": 0.02}), "digital", Sine(0.25 * STROKE, 10.0),
+                                   0.03, None, ("theta", "x")),
 }
 
 

@@ -30,7 +30,7 @@ import numpy as np
 from ..effects import VOCABULARY, Effect
 from ..errors import NumericalInstability, Valve2dError
 from ..measurement import measured
-from ..model import DEFAULT_TIMESTEP_S, physics_setup, stability_limit, stiffest_oil_column
+from ..model import DEFAULT_TIMESTEP_S, DISCOVERED_TIMESTEP_S, physics_setup, stability_limit, stiffest_oil_column
 from ..parameters import ValveParameters
 from ..simulate import Run, simulate_batch
 
@@ -138,6 +138,8 @@ def timestep(spec: Spec, target: float, sample_rate_hz: float) -> float:
     omega_oil*dt <= 0.5 at the smallest chamber, as the campaign generator does,
     relaxed to 1.5 (still inside the stability limit 2) for the coarse screen)."""
     setup = physics_setup(spec.params, spec.effects, "digital")
+    if getattr(spec, "terms", ()):   # discovered plugin terms are first order (model.DISCOVERED_TIMESTEP_S)
+        target = min(target, DISCOVERED_TIMESTEP_S)
     limit, _ = stability_limit(setup)
     p = setup.params
     if setup.numerics.get("oil_compressible", 0.0) > 0.5:

@@ -139,15 +139,25 @@ double v2d_chamber_flow_gain(const v2d_bridge_params* p, double e, double p_c) {
 }
 
 /* Safeguarded Newton for a strictly decreasing scalar function f(p) = 0. */
-double v2d_solve_decreasing(v2d_decreasing_fn f, const void* ctx, double guess,
-                            double scale, double tol) {
+double v2d_solve_decreasing_step(v2d_decreasing_fn f, const void* ctx, double guess,
+                                 double scale, double tol, double* last_step) {
   double lo = -INFINITY, hi = INFINITY, d = 0.0;
   double x = guess, step = scale;
+  *last_step = 0.0;
   for (int k = 0; k < 200; k++) {
     double fx = f(ctx, x, &d);
-    if (fx == 0.0) return x;
+    if (fx == 0.0) {
+      *last_step = 0.0;
+      return x;
+    }
     if (fx > 0.0) lo = x; else hi = x;
-    double next = (d < 0.0) ? x - fx / d : NAN;
+    double newton = (d < 0.0) ? x - fx / d : NAN;
+    if (fabs(newton - x) <= tol) {         /* converged (also where the step is below the
+                                              resolution of x, which the bracket would refuse) */
+      *last_step = newton - x;
+      return x;
+    }
+    double next = newton;
     if (!(next > lo && next < hi)) {
       if (isinf(lo) || isinf(hi)) {      /* grow the bracket */
         next = isinf(hi) ? x + step : x - step;
@@ -156,10 +166,16 @@ double v2d_solve_decreasing(v2d_decreasing_fn f, const void* ctx, double guess,
         next = 0.5 * (lo + hi);            /* bisect */
       }
     }
-    if (fabs(next - x) <= tol) return x;   /* x: the last point evaluated */
+    if (fabs(next - x) <= tol) return x;   /* x: the last point evaluated (bracket closed) */
     x = next;
   }
   return x;
+}
+
+double v2d_solve_decreasing(v2d_decreasing_fn f, const void* ctx, double guess,
+                            double scale, double tol) {
+  double last;
+  return v2d_solve_decreasing_step(f, ctx, guess, scale, tol, &last);
 }
 
 typedef struct {
@@ -394,23 +410,42 @@ double v2d_breakaway_friction(double T_s, double T_f, double w_s, double w,
   return -(a * g * u + T_f * t);
 }
 
+/* ln cosh(x) without overflow: |x| + log1p(exp(-2|x|)) - ln 2 */
+static double log_cosh(double x) {
+  double a = fabs(x);
+  return a + log1p(exp(-2.0 * a)) - M_LN2;
+}
+
+double v2d_coulomb_work(double F, double w, double v_scale) {
+  return -F * v_scale * log_cosh(w / v_scale);
+}
+
+double v2d_breakaway_friction_work(double T_s, double T_f, double w_s, double w) {
+  static const double kCoulomb = 14.142135623730951;   /* 10 sqrt(2) */
+  double u = w / w_s;
+  return sqrt(2.0 * M_E) * (T_s - T_f) * 0.5 * w_s * exp(-u * u) -
+         T_f * (w_s / kCoulomb) * log_cosh(kCoulomb * u);
+}
+
 double v2d_dead_zone(double phi, double a) {
   if (phi > a) return phi - a;
   if (phi < -a) return phi + a;
   return 0.0;
 }
 
-/* antiderivative of dz(., a), zero on the dead band */
-static double dead_zone_integral(double phi, double a) {
+/* second antiderivative of dz(., a), zero on the dead band */
+static double dead_zone_integral2(double phi, double a) {
   double d = v2d_dead_zone(phi, a);
-  return 0.5 * d * d;
+  return d * d * d / 6.0;
 }
 
-double v2d_dead_zone_kink_correction(double phi0, double dphi, double a) {
-  double lo = phi0 - 0.5 * fabs(dphi), hi = phi0 + 0.5 * fabs(dphi);
+double v2d_dead_zone_hat_correction(double phi0, double dphi, double a) {
+  double d = fabs(dphi), lo = phi0 - d, hi = phi0 + d;
   int crosses = (lo < a && hi > a) || (lo < -a && hi > -a);
   if (!crosses) return 0.0;
-  double mean = (dead_zone_integral(hi, a) - dead_zone_integral(lo, a)) / (hi - lo);
+  /* <f(phi0 + s d)>_hat = (F2(phi0 + d) - 2 F2(phi0) + F2(phi0 - d)) / d^2, F2'' = f */
+  double mean = (dead_zone_integral2(hi, a) - 2.0 * dead_zone_integral2(phi0, a) +
+                 dead_zone_integral2(lo, a)) / (d * d);
   return mean - v2d_dead_zone(phi0, a);
 }
 

@@ -1,7 +1,7 @@
 /* The physics laws of the 2D digital servo valve, in one place.
  *
  * Every law the simulator uses is defined here once, in C, so that the MuJoCo
- * actuator plugin (valve_plugin.c) and the Python side (valve2d.sim.laws, via
+ * plugin (valve_plugin.c) and the Python side (valve2d.sim.laws, via
  * ctypes) evaluate the very same code. Equations are those of docs/physics.md; the
  * paper's equation numbers are given where the paper has one.
  *
@@ -154,21 +154,30 @@ double v2d_coulomb(double F, double v, double v_scale, double* slope);
 double v2d_breakaway_friction(double T_s, double T_f, double w_s, double w,
                               double* slope);
 
+/* The frictions' work per angle, W(w) = integral_0^w T(u) du (W' = T), used to average
+ * a friction over a step's velocity ramp (docs/physics.md 8):
+ *   rotary/spool Coulomb:  W = -F v_scale ln cosh(w / v_scale)
+ *   breakaway_friction:    W = sqrt(2 e) (T_s - T_f) (w_s/2) exp(-(w/w_s)^2)
+ *                              - T_f (w_s / (10 sqrt 2)) ln cosh(10 sqrt(2) w / w_s)
+ * (W(0) = 0 for the Coulomb law; the breakaway W has the constant of its Gaussian,
+ * irrelevant in a difference). */
+double v2d_coulomb_work(double F, double w, double v_scale);
+double v2d_breakaway_friction_work(double T_s, double T_f, double w_s, double w);
+
 /* Dead zone of half-width a, coupling_backlash (docs/physics.md 6.2):
  *   dz(phi, a) = phi - a (phi > a), 0 (|phi| <= a), phi + a (phi < -a).
  * The coupling's spring torque is k_t dz(theta_r - theta, b_l/2). */
 double v2d_dead_zone(double phi, double a);
 
-/* The dead zone's kink averaged over a step, coupling_backlash (the treatment of a
- * PWM edge inside a step, applied to the edges of the play). MuJoCo's semi-implicit
- * Euler applies the force evaluated at phi0 over the window [t - h/2, t + h/2] of the
- * staggered velocities; with the twist moving linearly by dphi over that window the
- * kink's exact contribution is
- *   <dz(phi0 + s dphi)>_{s in [-1/2, 1/2]} - dz(phi0),
- * zero unless an edge +-a lies in the window. Added to the spring at phi0, it makes
- * the impulse of a step that crosses an edge exact for that motion and leaves every
- * other step to the integrator. */
-double v2d_dead_zone_kink_correction(double phi0, double dphi, double a);
+/* The dead zone's kink averaged over a step, coupling_backlash (the treatment of a PWM
+ * edge inside a step, applied to the edges of the play; docs/physics.md 8): in the leapfrog
+ * reading of MuJoCo's semi-implicit Euler a force evaluated at phi0 moves the positions as
+ * its hat-weighted mean over [t - h, t + h] (weight 1 - |s|, s in [-1, 1]); with the twist
+ * moving by dphi per step, the kink's exact contribution is
+ *   <dz(phi0 + s dphi)>_hat - dz(phi0),
+ * zero unless an edge +-a lies within phi0 +- |dphi|. Added to the spring at phi0 it makes
+ * a step that crosses an edge exact for that motion and leaves every other step alone. */
+double v2d_dead_zone_hat_correction(double phi0, double dphi, double a);
 
 /* Laminar annulus leak and Couette shear of the land's oil film,
  * clearance_geometry (docs/physics.md 6.2; Merritt 4-5):
@@ -200,6 +209,12 @@ void v2d_back_emf(double emf_gain, int Z, double rotor_angle,
 typedef double (*v2d_decreasing_fn)(const void* ctx, double p, double* dfdp);
 double v2d_solve_decreasing(v2d_decreasing_fn f, const void* ctx, double guess,
                             double scale, double tol);
+
+/* The same, also giving the Newton step computed at the returned point (0 if the last
+ * step was a bisection or growth): adding it gives the root to about the square of tol
+ * times the function's relative curvature. */
+double v2d_solve_decreasing_step(v2d_decreasing_fn f, const void* ctx, double guess,
+                                 double scale, double tol, double* last_step);
 
 #ifdef __cplusplus
 }
