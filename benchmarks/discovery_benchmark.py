@@ -4,7 +4,8 @@ a 14-recording campaign, and whether it finds the right port and shape.
 Each case is the standard campaign (sim/campaign.py: 12 sine dwells, a step, a chirp,
 20 kHz, 0.3 % noise) of a valve with one term outside the vocabulary concealed at one
 port (the simulator plus the discovery's port mechanism), and a control with
-model-form differences only (a finer step, time stamps 20 us late). Every case is
+model-form differences only (the truth at a finer step; no stamp lag, which is a
+sensor delay now that no time shift is fitted). Every case is
 diagnosed by `diagnose()` as `valve2d diagnose` does (the stage runs when a real
 mismatch remains, and with --discover on the control); measured: the verdict, the
 discovered port and shape against the truth's, the held-out and test NRMSE before
@@ -23,7 +24,6 @@ import argparse
 import json
 import math
 import os
-import resource
 import shutil
 import tempfile
 import time
@@ -51,23 +51,16 @@ CASES = {
 }
 
 
-def _cpu() -> float:
-    """CPU seconds of this process and its threads (MuJoCo's rollout threads included)."""
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
-
-
 def run_case(name, root: Path, quick: bool) -> dict:
     params, terms, port, shape = CASES[name]
     d = root / name
     if d.exists():
         shutil.rmtree(d)
     control = not terms
-    write_campaign(d, terms, params=params, seed=4000 + sorted(CASES).index(name),
-                   dt=12.5e-6 if control else None, time_offset=20e-6 if control else 0.0)
-    t0, c0 = time.perf_counter(), _cpu()
+    write_campaign(d, terms, params=params, seed=4000 + sorted(CASES).index(name), dt=12.5e-6 if control else None)
+    t0, c0 = time.perf_counter(), time.process_time()
     res = diagnose(d, quick=quick, progress=False, discover=True if control else None).result
-    wall, cpu = time.perf_counter() - t0, _cpu() - c0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     disc = res.get("discovery", {})
     found = [e for e in res.get("explanation", []) if e.get("discovered")] or disc.get("candidate", [])
     e = found[0] if found else None
@@ -96,7 +89,9 @@ def table(rows, quick, ncpu) -> str:
     L = ["# Discovery benchmark: results", "",
          f"Measured by `benchmarks/discovery_benchmark.py{' --quick' if quick else ''}` on {ncpu} core(s); "
          "14-recording campaigns (sim/campaign.py plan, 20 kHz, 0.3 % noise). Wall times depend on the "
-         "machine's load; CPU seconds include MuJoCo's rollout threads.", "",
+         "machine's load; CPU seconds (time.process_time) include MuJoCo's rollout threads. Held-out: the "
+         "recordings that fitted nothing (selection and test splits); test: those that chose nothing either.",
+         "",
          "| case | truth | verdict | discovered port / shape | right port / shape | held-out NRMSE | test NRMSE | "
          "stage wall / CPU [s] | stage rollouts | diagnosis wall / CPU [s] |",
          "|---|---|---|---|---|---|---|---|---|---|"]

@@ -62,7 +62,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.fft import next_fast_len
 
-from .spectral import mad_sigma, psd
+from .spectral import mad_sigma, periodogram, psd
 
 __all__ = ["MODEL_FORM_FLOOR", "SET_TOLERANCE", "RECORDING_TOLERANCE", "Z_SIGNIFICANT",
            "BandLimit", "band_limit", "NoiseSpectrum", "Excess", "pooled", "white_noise_sigma",
@@ -254,13 +254,6 @@ def _median_bias(nu: float) -> float:
     return (1.0 - 2.0 / (9.0 * nu)) ** 3
 
 
-def _periodogram(y: np.ndarray, sample_rate_hz: float, window: str) -> tuple[np.ndarray, np.ndarray]:
-    n = len(y)
-    w = np.hanning(n) if window == "hann" else np.ones(n)
-    spec = np.abs(np.fft.rfft((y - np.mean(y)) * w)) ** 2
-    return np.fft.rfftfreq(n, 1.0 / sample_rate_hz), 2.0 * spec / (sample_rate_hz * np.sum(w**2))
-
-
 def spectrum_from_segments(segments: list, sample_rate_hz: float, source: str, *,
                            floor: float = 0.0, cutoff_hz: float | None = None) -> NoiseSpectrum | None:
     """Noise PSD from noise-only segments, each `array` (a rest stretch: Hann
@@ -285,7 +278,7 @@ def spectrum_from_segments(segments: list, sample_rate_hz: float, source: str, *
     wsum = np.zeros_like(f_ref)
     nu = 0.0
     for arr, P in items:
-        f, p = _periodogram(arr, sample_rate_hz, "boxcar" if P else "hann")
+        f, p = periodogram(arr, sample_rate_hz, window="boxcar" if P else "hann")
         keep = np.ones(len(f), dtype=bool)
         if P:
             keep[::P] = False

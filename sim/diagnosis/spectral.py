@@ -16,8 +16,8 @@ import math
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-__all__ = ["line_fit", "harmonic_fit", "harmonics", "dominant_frequency", "sine_fit_sse", "psd", "nice_frequency",
-           "mad_sigma"]
+__all__ = ["line_fit", "harmonic_fit", "harmonics", "dominant_frequency", "sine_fit_sse", "psd", "periodogram",
+           "nice_frequency", "mad_sigma"]
 
 _MAD_TO_SIGMA = 1.0 / 0.6744897501960817
 
@@ -85,14 +85,24 @@ def sine_fit_sse(t, y, f) -> tuple[float, complex, float]:
     return float(c0), complex(c[0]), float(np.sum((y - fitted) ** 2))
 
 
+def periodogram(y: np.ndarray, sample_rate_hz: float, *, window: str = "hann", pad: int = 1
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided periodogram [unit^2/Hz] of y (mean removed; `window` "hann" or "boxcar"),
+    scaled so that noise of density S(f) gives S(f) in every bin on average; with pad > 1
+    zero-padded to the power of two at least pad x len(y) (interpolated bins, for peaks)."""
+    y = np.asarray(y, dtype=float)
+    n = len(y)
+    w = np.hanning(n) if window == "hann" else np.ones(n)
+    m = n if pad <= 1 else 1 << int(math.ceil(math.log2(n * pad)))
+    spec = np.abs(np.fft.rfft((y - np.mean(y)) * w, m)) ** 2
+    return np.fft.rfftfreq(m, 1.0 / sample_rate_hz), 2.0 * spec / (sample_rate_hz * np.sum(w**2))
+
+
 def dominant_frequency(t: np.ndarray, y: np.ndarray, exclude: tuple = ()) -> float:
     """Peak of the zero-padded Hann spectrum (bins within 2 resolutions of a
     frequency in `exclude` skipped), refined on the sine-fit residual."""
-    yc = y - np.mean(y)
     dt = float(np.median(np.diff(t)))
-    n = int(2 ** math.ceil(math.log2(len(yc) * 8)))
-    spec = np.abs(np.fft.rfft(yc * np.hanning(len(yc)), n))
-    freqs = np.fft.rfftfreq(n, dt)
+    freqs, spec = periodogram(y, 1.0 / dt, pad=8)
     span = float(t[-1] - t[0])
     for f_ex in exclude:
         spec[np.abs(freqs - f_ex) < 2.0 / span] = 0.0

@@ -31,6 +31,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from ..diagnosis.replay import SCREEN_TIMESTEP_S
+from ..diagnosis.spectral import line_fit, periodogram, sine_fit_sse
 from .library import periodic_candidates
 from .regression import sensitivity_columns
 
@@ -41,25 +42,15 @@ MIN_LINE_HZ = 5.0
 _PAD = 8
 
 
-def _periodogram(r, fs):
-    n = len(r)
-    w = np.hanning(n)
-    m = 1 << int(math.ceil(math.log2(n * _PAD)))
-    P = np.abs(np.fft.rfft((r - np.mean(r)) * w, m)) ** 2
-    f = np.fft.rfftfreq(m, 1.0 / fs)
-    return f, P
-
-
 def _near(f, centres, tol):
     return any(abs(f - c) < tol for c in centres)
 
 
-def _noise_per_bin(tg, sig, f, n):
-    """What noise alone gives in a bin of the Hann periodogram of n band-limited samples:
-    the block's noise spectrum S(f) |H(f)|^2 fs/2 sum(w^2) (docs/recordings.md 2: every
-    test weighs each frequency by the noise spectrum)."""
-    w2 = float(np.sum(np.hanning(n) ** 2))
-    return tg.noise[sig].at(f) * tg.band.gain2(f) * 0.5 * tg.info.sample_rate_hz * w2
+def _noise_density(tg, sig, f):
+    """What noise alone gives in a bin of the residual's periodogram (spectral.periodogram's
+    density scale): the block's noise spectrum through the band limit, S(f) |H(f)|^2
+    (docs/recordings.md 2: every test weighs each frequency by the noise spectrum)."""
+    return tg.noise[sig].at(f) * tg.band.gain2(f)
 
 
 def find_lines(targets, ev, indices) -> list[dict]:
@@ -75,13 +66,13 @@ def find_lines(targets, ev, indices) -> list[dict]:
         res = fs / n                                   # frequency resolution
         f0 = tg.info.frequency_hz
         harmonics = [k * f0 for k in range(0, int(tg.band.cutoff_hz / f0) + 2)]
-        f, P = _periodogram(_without_harmonics(tg.grid, b.residual, harmonics), fs)
+        f, P = periodogram(_without_harmonics(tg.grid, b.residual, harmonics), fs, pad=_PAD)
         band = (f >= MIN_LINE_HZ) & (f <= 0.9 * tg.band.cutoff_hz)
         if band.sum() < 16:
             continue
         # the noise per bin: the noise spectrum's, or the residual's own median level where
         # that is higher (a misfit spread over the band)
-        noise = np.maximum(_noise_per_bin(tg, sig, f, n), float(np.median(P[band])) / math.log(2.0))
+        noise = np.maximum(_noise_density(tg, sig, f), float(np.median(P[band])) / math.log(2.0))
         if not np.all(noise[band] > 0):
             continue
         mains = [k * m for m in MAINS_HZ for k in range(1, int(tg.band.cutoff_hz / m) + 2)]
@@ -131,12 +122,9 @@ def _frequency_information(tg, sig, r, f, amplitude) -> float:
     the line (its spectrum there), or of the band-limited rest of the residual where that
     is larger."""
     t = tg.grid
-    X = np.column_stack([np.sin(2 * np.pi * f * t), np.cos(2 * np.pi * f * t), np.ones_like(t)])
-    c, *_ = np.linalg.lstsq(X, r, rcond=None)
-    rest = r - X @ c
+    rest_ms = sine_fit_sse(t, r, f)[2] / len(t)
     fs = 1.0 / tg.sample_period
-    sigma_w2 = max(float(tg.noise[sig].at(f)) * 0.5 * fs,
-                   float(np.mean(rest**2)) / max(tg.band.white_noise_gain ** 2, 1e-9))
+    sigma_w2 = max(float(tg.noise[sig].at(f)) * 0.5 * fs, rest_ms / max(tg.band.white_noise_gain ** 2, 1e-9))
     T = float(t[-1] - t[0])
     if sigma_w2 <= 0 or T <= 0:
         return 0.0
@@ -146,19 +134,13 @@ def _frequency_information(tg, sig, r, f, amplitude) -> float:
 def _without_harmonics(t, r, harmonics):
     """r less its least-squares fit by the dwell's harmonics (and a constant): what the
     command explains is removed before lines are looked for."""
-    cols = [np.ones_like(t)]
-    for h in harmonics:
-        if h > 0:
-            cols += [np.sin(2 * np.pi * h * t), np.cos(2 * np.pi * h * t)]
-    X = np.column_stack(cols)
-    c, *_ = np.linalg.lstsq(X, r, rcond=None)
-    return r - X @ c
+    freqs = [h for h in harmonics if h > 0]
+    c0, c = line_fit(t, r, freqs)
+    return r - c0 - np.real(np.exp(2j * np.pi * np.outer(t, freqs)) @ c)
 
 
 def _sine_amplitude(t, r, f):
-    X = np.column_stack([np.sin(2 * np.pi * f * t), np.cos(2 * np.pi * f * t), np.ones_like(t)])
-    c, *_ = np.linalg.lstsq(X, r, rcond=None)
-    return float(math.hypot(c[0], c[1]))
+    return abs(sine_fit_sse(t, r, f)[1])
 
 
 def _refine(targets, ev, blocks, lo, hi) -> float:
