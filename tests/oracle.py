@@ -574,9 +574,11 @@ def oracle_simulate(params, command, duration: float, t_eval, experiment: str = 
     # ---- right-hand side ---------------------------------------------------------
     window = [0.0, duration]   # the current piece (the imposed theta is evaluated inside it)
 
-    def imposed_theta(t):
+    def imposed_theta(t):   # a jump at either end of the piece belongs to the neighbouring piece
         a, b = window
-        guard = 1e-12 * (b - a)
+        guard = max(1e-12 * (b - a), 1e-15 * max(1.0, abs(a), abs(b)))
+        if b - a <= 2.0 * guard:
+            return float(command(0.5 * (a + b)))
         return float(command(min(max(t, a + guard), b - guard)))
 
     def spool_angle(t, y):

@@ -290,9 +290,12 @@ static double imposed(const Model *m, double t) {
     }
     return th;
 }
+/* inside the current segment: a jump at either end belongs to the neighbouring segment */
 static double imposed_in_segment(const Model *m, double t) {
-    double guard = 1e-12 * (m->seg_b - m->seg_a);
-    return imposed(m, clampd(t, m->seg_a + guard, m->seg_b - guard));
+    double a = m->seg_a, b = m->seg_b;
+    double guard = fmax(1e-12 * (b - a), 1e-15 * fmax(1.0, fmax(fabs(a), fabs(b))));
+    if (b - a <= 2.0 * guard) return imposed(m, 0.5 * (a + b));
+    return imposed(m, clampd(t, a + guard, b - guard));
 }
 
 /* ---------------------------------------------------------- right-hand side ---- */
