@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from oracle import nrmse, oracle_simulate
+from test_oracle import EVERY_EFFECT
 from valve2d import PAPER as P
 from valve2d import Sine, Step
 
@@ -30,27 +31,9 @@ DURATION = 0.008
 T_OUT = np.arange(0.0, DURATION + 1e-12, 25e-6)
 COMMANDS = {"sine": Sine(0.25 * STROKE, 150.0), "step": Step(0.25 * STROKE, 0.00123)}
 
-EFFECTS = {
-    "rotary_friction": {"T_f": 0.005},
-    "load_torque": {"T_L": 0.02},
-    "detent_torque": {"T_d": 0.01},
-    "coil_lag": {"tau_e": 1e-4},
-    "coupling_compliance": {"k_t": 5.0},
-    "clearance_leakage": {"G_l": 2e-13},
-    "supply_pressure": {"p_s": 7e6},
-    "oil_compressibility": {"bulk_modulus": 3e8},
-    "spool_friction": {"F_c": 20.0},
-    "sensor_delay": {"tau_x": 1e-4, "tau_theta": 2e-4},
-    "sensor_gain": {"k_x": 1.02, "k_theta": 0.97},
-    "flow_force": {"k_f": 3.0},
-    "laminar_transition": {"Re_c": 1000.0},
-    "clearance_geometry": {"l_land": 5e-3},
-    "voltage_drive": {"R_ph": 2.0, "L_ph": 2e-3, "K_e": 10.0},
-    "breakaway_friction": {"T_s": 0.01, "T_f": 0.005},
-    "coupling_backlash": {"b_l": 0.004},
-    "sensor_lowpass": {"f_x": 2000.0, "f_theta": 1500.0},
-    "cavitation": {},
-}
+# test_oracle's values, with a stronger leak, flow force and laminar law so that each shows
+EFFECTS = {**EVERY_EFFECT, "clearance_leakage": {"G_l": 2e-13}, "flow_force": {"k_f": 3.0},
+           "laminar_transition": {"Re_c": 1000.0}}
 ALL_TOGETHER = {k: v for k, v in EFFECTS.items() if k != "coil_lag"}
 
 

@@ -55,6 +55,7 @@ DEFAULT_OUT = HERE / "out_rig"
 CONCEALED = (0.010, 0.020)          # what a case must measure (noise-free NRMSE over the set)
 TARGET = (0.012, 0.018)             # the search's target, drawn per case
 PAIR_TARGET = (0.008, 0.012)        # each effect of a pair
+PAIR_PART = (0.006, 0.015)          # what each effect of a pair may measure alone
 PAIR_ACCEPT = (0.010, 0.025)        # the pair together
 SEARCH_RTOL = 1e-7                  # the magnitude search (the final measure: FINAL_RTOL)
 FINAL_RTOL = 1e-9
@@ -156,52 +157,49 @@ def _oov(term, **params):
 
 
 OOV_KINDS = [
-    Kind("oov:torque_harmonic", "oov", _oov("torque_harmonic", T_2=lambda m, s, c: s * m), 4e-3, (1e-5, 0.036),
+    Kind("oov:torque_harmonic", "oov", _oov("torque_harmonic", T_2=lambda m, s, c: s * m), 0.01, (1e-5, 0.036),
          signed=True, port="rotor",
          shape="periodic in the electrical angle: T_2*sin(2*Z*(theta_m - theta_r)), a second harmonic of the torque-angle curve",
-         note="a hybrid stepper's torque-angle curve is not a pure sine; T_2 up to 20 % of T_m"),
-    Kind("oov:quadratic_drag", "oov", _oov("quadratic_drag", c=lambda m, s, c: m), 3e-6, (1e-9, 1e-3),
+         note="a hybrid stepper's torque-angle curve is not a pure sine; |T_2| up to 20 % of T_m"),
+    Kind("oov:driver_saturation", "oov", _oov("driver_saturation", w_sat=lambda m, s, c: 1.0 / m), 1.0 / 150.0,
+         (1.0 / 5000.0, 1.0 / 40.0), port="rotor",
+         shape="the field torque falls with the rotor speed: T_e/(1 + |theta_r'|/w_sat) (the driver's voltage runs out)",
+         note="m = 1/w_sat; w_sat >= 40 rad/s"),
+    Kind("oov:quadratic_drag", "oov", _oov("quadratic_drag", c=lambda m, s, c: m), 5e-6, (1e-9, 1e-3),
          port="spool_rotation", shape="quadratic in the spool speed: -c*theta'*|theta'| (turbulent windage)"),
-    Kind("oov:body_vibration", "oov", None, 2.0, (1e-3, 200.0), port="slide",
-         shape="periodic in time at a fixed frequency (the pump's piston frequency): F*sin(2*pi*f*t + phase)",
-         note="axial vibration of the valve body, a force m_s*a on the spool"),
-    Kind("oov:supply_droop", "oov", _oov("supply_droop", R_sup=lambda m, s, c: m), 5e10, (1e8, 1e13),
+    Kind("oov:spool_binding", "oov", _oov("spool_binding", F=lambda m, s, c: m), 300.0, (1.0, 1000.0), port="slide",
+         shape="a Coulomb force on the slide growing with the stroke: -F*(x/x_full)^2*tanh(x'/1e-4) (a spool binding at its ends)",
+         note="forces on the slide show through the bridge's 2.2e7 N/m only at the 100 N scale (spool_friction too)"),
+    Kind("oov:supply_droop", "oov", _oov("supply_droop", R_sup=lambda m, s, c: m), 2e11, (1e9, 1e12),
          port="chamber_flow",
-         shape="the supply pressure at hole A falls with its flow: p_s,eff = p_s - R_sup*Q_A (a supply line's resistance)"),
-    Kind("oov:coupling_thrust", "oov", _oov("coupling_thrust", kappa=lambda m, s, c: s * m), 300.0, (1.0, 2000.0),
-         signed=True, port="coupling",
-         shape="an axial force on the slide proportional to the coupling's spring torque: kappa*k_t*dz(theta_r - theta) (a helical coupling's thrust)"),
-    Kind("oov:supply_ripple", "oov", None, 0.01, (1e-5, 0.2), port="slide",
-         shape="the supply pressure pulses at a fixed frequency: p_s*(1 + eps*sin(2*pi*f*t + phase)) (on A_R*p_s and on the flow of hole A)",
-         note="pump ripple; acts on the slide (A_R*p_s) and the flow of hole A; the slide port is the expected one"),
+         shape="the supply pressure at hole A falls with its flow: p_s,eff = p_s - R_sup*Q_A (a restrictive supply line)",
+         note="R_sup = 5e11 Pa s/m^3 drops 3.5 MPa at the bridge's quiescent flow"),
+    Kind("oov:soft_centre", "oov", _oov("soft_centre", phi=lambda m, s, c: m, ratio=lambda m, s, c: 0.2), 4e-4,
+         (1e-6, 0.01), port="coupling",
+         shape="a soft centre in the coupling: stiffness 0.2*k_t for |theta_r - theta| < phi, k_t beyond (an elastomer spider)"),
     Kind("oov:sensor_hysteresis", "oov", None, 0.004, (1e-5, 0.05), choices=("x", "theta"), port="sensor",
          shape="a play operator (hysteresis) between the true and the measured signal, total width w*full scale"),
-    Kind("oov:sensor_cubic", "oov", None, 0.03, (1e-4, 0.3), signed=True, choices=("x", "theta"), port="sensor",
+    Kind("oov:sensor_cubic", "oov", None, 0.04, (1e-4, 0.3), signed=True, choices=("x", "theta"), port="sensor",
          shape="a cubic nonlinearity of the sensor: y*(1 + c3*(y/full scale)^2) (eddy-current sensor linearity)"),
 ]
+# out-of-vocabulary terms tried and left out: at their largest physical magnitude they
+# change the signals by far less than 1 % NRMSE (measured on a 6-recording set, seed 77;
+# README): the bridge's hydraulic stiffness rejects what acts on the slide or the supply
+REJECTED_OOV = {
+    "supply_ripple": "pump ripple of 1 % of p_s: 0.05 % on x",
+    "body_vibration": "a 2 N axial body vibration (7 g on the spool): 0.03 % on x",
+    "coupling_thrust": "a helical coupling's thrust of 1000/m times its torque: 0.10 % on x",
+    "coupling_friction": "a 50 mN m Coulomb friction in the coupling joint (28 % of T_m): 0.86 % on theta",
+}
 
 
 def _oov_with_draws(kind: Kind, rng):
-    """Builders of the OOV kinds whose shape has drawn constants (frequency, phase, sensor)."""
-    if kind.name == "oov:body_vibration":
-        f, ph = _pump_frequency(rng), float(rng.uniform(0, 2 * math.pi))
-        return lambda m, s, c: Truth(oov={"body_vibration": {"F": m, "f": f, "phase": ph}})
-    if kind.name == "oov:supply_ripple":
-        f, ph = _pump_frequency(rng), float(rng.uniform(0, 2 * math.pi))
-        return lambda m, s, c: Truth(oov={"supply_ripple": {"eps": m, "f": f, "phase": ph}})
+    """Builders of the OOV kinds whose shape has a drawn constant (the sensor)."""
     if kind.name == "oov:sensor_hysteresis":
         return lambda m, s, c: Truth(oov={"sensor_hysteresis": {"signal": c, "width": m * FULL_SCALE[c]}})
     if kind.name == "oov:sensor_cubic":
         return lambda m, s, c: Truth(oov={"sensor_cubic": {"signal": c, "c3": s * m}})
     return kind.build
-
-
-def _pump_frequency(rng) -> float:
-    """A piston pump's ripple (7-11 pistons at 1000-1800 rpm), kept off the mains lines."""
-    while True:
-        f = float(rng.integers(7, 12)) * float(rng.uniform(1000, 1800)) / 60.0
-        if all(abs(f - k * base) > 4.0 for base in (50.0, 60.0) for k in range(1, 12)):
-            return f
 
 
 ALL_KINDS = {k.name: k for k in VOCABULARY_KINDS + RECAL_KINDS + OOV_KINDS}
@@ -266,10 +264,10 @@ def _slipped(signals) -> bool:
     return max(s["slip"] for s in signals) >= 1.0
 
 
-def search_magnitude(measure, target: float, m0: float, m_range: tuple, log, max_iter: int = 12):
+def search_magnitude(measure, target: float, m0: float, m_range: tuple, log, accept=CONCEALED, max_iter: int = 12):
     """m with measure(m) (the larger NRMSE of theta and x) near target: a secant in log-log,
     kept inside the bracket once found. Returns (m, value, tried) with the point nearest the
-    target among those measured inside CONCEALED (or the best one overall)."""
+    target among those measured inside `accept` (or the best one overall)."""
     lo_m, hi_m = m_range
     tried, below, above = [], lo_m, hi_m
     m, slope = min(max(m0, lo_m), hi_m), 1.0
@@ -298,7 +296,7 @@ def search_magnitude(measure, target: float, m0: float, m_range: tuple, log, max
             break
         m = new
     good = [(abs(math.log(v / target)), mm, v) for mm, v in tried if v is not None and v > 0
-            and CONCEALED[0] <= v <= CONCEALED[1]]
+            and accept[0] <= v <= accept[1]]
     if not good:
         good = [(abs(math.log(v / target)), mm, v) for mm, v in tried if v is not None and v > 0]
     _, m_best, v_best = min(good)
@@ -336,7 +334,8 @@ def conceal(kind_names, category, recs, model_form, baseline, rng, log):
         if kind.m_range[0] == kind.m_range[1]:   # not searched: its largest physical value
             m, value, tried = kind.m_range[1], measure(kind.m_range[1]), []
         else:
-            m, value, tried = search_magnitude(measure, target, kind.m0, kind.m_range, log)
+            m, value, tried = search_magnitude(measure, target, kind.m0, kind.m_range, log,
+                                               accept=PAIR_PART if category == "two" else CONCEALED)
         truth = build(m, sign, choice)
         parts.append(truth)
         details.append({"kind": name, "magnitude": m, "sign": sign, "choice": choice, "search_nrmse": value,

@@ -66,9 +66,9 @@ def _offset(rng, stroke, room, p=0.35):
     return _u(rng, -1, 1) * max(0.0, 0.95 * stroke - room)
 
 
-def draw_digital(rng, stroke: float, shape: str, long: bool = False):
-    """(Signal, duration, summary) of one digital-valve command."""
-    scale = 2.0 if long else 1.0
+def draw_digital(rng, stroke: float, shape: str, scale: float = 1.0):
+    """(Signal, duration, summary) of one digital-valve command; `scale` stretches its
+    length (a single-recording set is longer, a large set's recordings shorter)."""
     if shape == "sine":
         f = _logu(rng, 5.0, 300.0)
         amp = _u(rng, 0.05, 0.9) * stroke
@@ -141,19 +141,19 @@ def draw_digital(rng, stroke: float, shape: str, long: bool = False):
     raise ValueError(shape)
 
 
-def draw_valve(rng, stroke: float, shape: str):
+def draw_valve(rng, stroke: float, shape: str, scale: float = 1.0):
     """(Signal, duration, summary) of an imposed spool angle (the paper's Fig. 4 rig)."""
     if shape == "sine":
         f, amp = _logu(rng, 10.0, 300.0), _u(rng, 0.05, 0.4) * stroke
         t0 = _u(rng, 0.005, 0.02)
-        body = min(max(0.04 + 6.0 / f, 0.06), 0.25)
+        body = min(max(0.04 + 6.0 / f, 0.06), 0.25) * scale
         return sine(amp, f, 0.0, t0, t0 + body), t0 + body + _u(rng, 0.005, 0.02), \
             f"imposed sine {amp / stroke:.0%} of stroke at {f:.1f} Hz"
     if shape == "multisine":
         n = int(rng.integers(3, 6))
         freqs = np.sort([_logu(rng, 10.0, 300.0) for _ in range(n)])
         phases = rng.uniform(0, 2 * math.pi, n)
-        t0, body = _u(rng, 0.005, 0.02), _u(rng, 0.1, 0.2)
+        t0, body = _u(rng, 0.005, 0.02), _u(rng, 0.1, 0.2) * scale
         grid = np.linspace(0, body, 3000)
         raw = sum(np.sin(2 * math.pi * f * grid + ph) for f, ph in zip(freqs, phases))
         amp = _u(rng, 0.05, 0.35) * stroke / np.max(np.abs(raw))
@@ -200,12 +200,13 @@ def draw_recording_set(rng, stroke: float, size: int, with_valve: bool, force_va
     if size == 1 and not force_valve_square:
         shapes = [str(rng.choice(["chirp", "multisine", "random", "staircase"]))]
     jitter = _u(rng, 0.02, 0.15) if rng.random() < 0.25 else 0.0
+    scale = 2.0 if size == 1 else (0.6 if size >= 10 else 1.0)   # a large set: 2-3 s in all
     for shape in shapes:
-        sig, dur, summary = draw_digital(rng, stroke, shape, long=(size == 1))
+        sig, dur, summary = draw_digital(rng, stroke, shape, scale)
         recs.append(Recording("", "digital", shape, sig, dur, float(rng.choice(RATES_HZ)), jitter, summary=summary))
     for k in range(n_valve):
         shape = "square" if force_valve_square and k == 0 else str(rng.choice(VALVE_SHAPES))
-        sig, dur, summary = draw_valve(rng, stroke, shape)
+        sig, dur, summary = draw_valve(rng, stroke, shape, scale)
         recs.append(Recording("", "valve", shape, sig, dur, float(rng.choice(RATES_HZ)), jitter, summary=summary))
     order = rng.permutation(len(recs))
     recs = [recs[i] for i in order]

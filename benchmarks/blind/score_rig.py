@@ -79,11 +79,11 @@ PORT_WORDS = {
 }
 SHAPE_WORDS = {
     "torque_harmonic": ("harmonic", "periodic", "electrical", "sin(2"),
+    "driver_saturation": ("speed", "saturat", "velocity", "theta_r'", "falls with"),
     "quadratic_drag": ("quadratic", "square", "|theta'|", "abs", "^2", "**2", "drag"),
-    "body_vibration": ("periodic", "frequency", "hz", "vibration", "ripple", "sin("),
+    "spool_binding": ("x^2", "x**2", "position", "stroke", "binding", "coulomb", "sign", "tanh"),
     "supply_droop": ("droop", "q_a", "supply", "flow"),
-    "coupling_thrust": ("coupling torque", "twist", "spring torque", "theta_r - theta", "thrust"),
-    "supply_ripple": ("periodic", "frequency", "hz", "ripple", "sin("),
+    "soft_centre": ("soft", "dead", "backlash", "piecewise", "twist", "theta_r - theta"),
     "sensor_hysteresis": ("play", "hysteresis", "backlash", "dead"),
     "sensor_cubic": ("cubic", "^3", "**3", "third", "polynomial"),
 }
@@ -176,7 +176,7 @@ def score_case(truth: dict, diag: dict | None) -> dict:
         result["correct"] = result["equivalent"] = result["oov_right"]
         term = items and next(t for t in items if t.startswith("oov:"))[4:]
         port = next((o.get("port") for o in truth.get("oov", []) if o.get("term") == term), "")
-        ports = {port, "chamber_flow"} if term == "supply_ripple" else {port}
+        ports = {port}
         result["discovery"] = [{
             "port": any(any(w in _text(d.get("port", d)) for w in PORT_WORDS.get(p, ())) for p in ports),
             "shape": any(w in _text(d) for w in SHAPE_WORDS.get(term, ())),

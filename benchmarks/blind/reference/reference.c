@@ -87,6 +87,11 @@ typedef struct {
     double oov_ph_vib;   /* [rad] */
     double oov_R_sup;    /* OOV supply line: p_s,eff = p_s - R_sup*Q_A [Pa s/m^3] */
     double oov_thrust;   /* OOV coupling: axial thrust kappa*T_spring on the slide [1/m] */
+    double oov_w_sat;    /* OOV rotor: the driver saturates, the field torque falls as 1/(1 + |theta_r'|/w_sat) [rad/s] (0: off) */
+    double oov_F_bind;   /* OOV slide: a spool binding at its stroke ends, -F_bind*(x/x_full)^2*tanh(x'/1e-4) [N] */
+    double oov_T_cf;     /* OOV coupling: Coulomb friction in the coupling joint, T_cf*tanh((theta_r' - theta')/0.01) [N m] */
+    double oov_phi_soft; /* OOV coupling: a soft centre (elastomer spider): stiffness soft_ratio*k_t for |phi| < phi_soft [rad] */
+    double oov_soft_ratio; /* [-] */
     double oov_ripple;   /* OOV supply ripple: p_s*(1 + eps*sin(2*pi*f*t + ph)) [-] */
     double oov_f_rip;    /* [Hz] */
     double oov_ph_rip;   /* [rad] */
@@ -261,6 +266,15 @@ static void flow_force(const Model *m, const Bridge *br, double p, double *fx, d
 
 static double dead_zone(double phi, double a) { return phi > a ? phi - a : (phi < -a ? phi + a : 0.0); }
 
+/* the coupling's spring torque: k_t dz(phi, b_l/2) (6.2), with the OOV soft centre */
+static double spring_torque(const Model *m, double phi) {
+    double d = dead_zone(phi, m->b_half), a = m->p.oov_phi_soft;
+    if (a <= 0.0) return m->p.k_t * d;
+    double r = m->p.oov_soft_ratio;
+    if (fabs(d) <= a) return r * m->p.k_t * d;
+    return m->p.k_t * (d > 0 ? r * a + (d - a) : -r * a + (d + a));
+}
+
 static double spool_friction_torque(const Model *m, double w) {
     double tq = 0.0;
     if (m->p.T_f != 0.0) tq -= m->p.T_f * tanh(w / FRICTION_SPEED_RAD_S);
@@ -315,10 +329,14 @@ static void rhs(Model *m, double t, const double *y, double *dy) {
     double fx, tflow;
     flow_force(m, &br, p, &fx, &tflow);
     double t_spring = 0.0;
-    if (m->digital) t_spring = P->k_t * dead_zone(y[m->iTR] - th, m->b_half);
+    if (m->digital) t_spring = spring_torque(m, y[m->iTR] - th);
     double slide = m->A_L * p - m->A_R * ps_eff - P->k_a * x - (m->b_x + P->mf_b_x) * v
                    - P->F_c * tanh(v / FRICTION_SPEED_M_S) + fx + P->oov_thrust * t_spring;
     if (P->oov_F_vib != 0.0) slide += P->oov_F_vib * sin(2 * PI * P->oov_f_vib * t + P->oov_ph_vib);
+    if (P->oov_F_bind != 0.0) {
+        double xr = x / (m->lead * P->N_0 * P->dtheta);
+        slide -= P->oov_F_bind * xr * xr * tanh(v / FRICTION_SPEED_M_S);
+    }
     dy[m->iX] = v;
     dy[m->iV] = slide / P->m_s;
     if (m->cavity || m->iPC >= 0 || m->iVC >= 0) {
@@ -339,7 +357,9 @@ static void rhs(Model *m, double t, const double *y, double *dy) {
             dy[m->iIB] = (sin(Z * tm) - ib) / m->tau_e - m->emf * wr * cos(Z * thr);
         } else te = P->T_m * sin(Z * (tm - thr));
         if (P->oov_T2 != 0.0) te += P->oov_T2 * sin(2.0 * Z * (tm - thr));
+        if (P->oov_w_sat > 0.0) te /= 1.0 + fabs(wr) / P->oov_w_sat;
         double coupling = t_spring + P->c_t * (wr - w);
+        if (P->oov_T_cf != 0.0) coupling += P->oov_T_cf * tanh((wr - w) / FRICTION_SPEED_RAD_S);
         dy[m->iTR] = wr;
         dy[m->iWR] = (te - P->B_r * wr - coupling - P->T_d * sin(4.0 * Z * thr)) / m->J_r;
         dy[m->iTH] = w;
@@ -605,6 +625,17 @@ static int cmp_double(const void *a, const void *b) {
 }
 
 /* ------------------------------------------------------------ rest state ---- */
+/* the coupling twist carrying the spring torque tc (the inverse of spring_torque; play
+ * taken up in the direction of the torque, centred without one: docs/physics.md 7) */
+static double twist_for(const Model *m, double tc) {
+    if (tc == 0.0) return 0.0;
+    double k = m->p.k_t, a = m->p.oov_phi_soft, r = m->p.oov_soft_ratio, mag = fabs(tc), d;
+    if (a > 0.0 && mag <= r * k * a) d = mag / (r * k);
+    else if (a > 0.0) d = a + (mag - r * k * a) / k;
+    else d = mag / k;
+    return tc > 0 ? d + m->b_half : -(d + m->b_half);
+}
+
 static double rotor_rest(Model *m, double thm0, double tc) {
     double Z = m->p.Z, Tm = m->p.T_m, th = thm0;
     for (int l = 1; l <= 20; l++) {
@@ -659,7 +690,7 @@ static int rest_state(Model *m, double t_start, double *y) {
         for (it = 0; it < 300; it++) {
             thr = rotor_rest(m, thm0, tc);
             if (isnan(thr)) { snprintf(m->msg, sizeof m->msg, "no stable rest angle of the rotor"); return -1; }
-            phi = tc == 0.0 ? 0.0 : tc / m->p.k_t + (tc > 0 ? m->b_half : -m->b_half);
+            phi = twist_for(m, tc);
             theta = thr - phi;
             if (slide_rest(m, t_start, theta, tc, &x, &p)) { snprintf(m->msg, sizeof m->msg, "no rest of the slide"); return -1; }
             Bridge br = bridge(m, m->lead * theta - x, t_start);
@@ -860,22 +891,4 @@ done:
     free(edges);
     free(m);
     return ret;
-}
-
-/* The rest state alone (for tests): y of the layout in stats[5] states. */
-int ref_rest_state(const RefParams *params, int digital, double rest_command, double *y_out, int *n_out,
-                   char *msg, int msg_len) {
-    Model *m = calloc(1, sizeof(Model));
-    if (!m) return -1;
-    m->p = *params;
-    m->digital = digital;
-    setup(m);
-    double stroke = m->p.N_0 * m->p.dtheta;
-    m->rest_theta = rest_command;
-    m->theta_c0 = clampd(rest_command, -stroke, stroke);
-    int rc = rest_state(m, -m->p.preroll, y_out);
-    *n_out = m->n;
-    if (rc) snprintf(msg, msg_len, "%s", m->msg);
-    free(m);
-    return rc;
 }

@@ -65,6 +65,10 @@ OOV = {
     "supply_droop": {"R_sup": None},                        # supply line: p_s,eff = p_s - R_sup Q_A
     "coupling_thrust": {"kappa": None},                     # coupling: axial force kappa T_spring on the slide
     "supply_ripple": {"eps": None, "f": None, "phase": 0.0},  # p_s (1 + eps sin(2 pi f t + phase))
+    "driver_saturation": {"w_sat": None},                   # rotor: T_e / (1 + |theta_r'|/w_sat)
+    "spool_binding": {"F": None},                           # slide: -F (x/x_full)^2 tanh(x'/1e-4)
+    "coupling_friction": {"T_cf": None},                    # coupling: T_cf tanh((theta_r' - theta')/0.01)
+    "soft_centre": {"phi": None, "ratio": 0.2},             # coupling: stiffness ratio*k_t for |twist| < phi
     "sensor_hysteresis": {"signal": None, "width": None},   # play operator of total width on a sensor
     "sensor_cubic": {"signal": None, "c3": None},           # y (1 + c3 (y/full scale)^2) on a sensor
 }
@@ -198,6 +202,11 @@ def build_params(params, effects=(), oov=None, model_form=None, rtol=1e-9, prero
         oov_R_sup=terms.get("supply_droop", {}).get("R_sup", 0.0),
         oov_thrust=terms.get("coupling_thrust", {}).get("kappa", 0.0),
         oov_ripple=terms.get("supply_ripple", {}).get("eps", 0.0),
+        oov_w_sat=terms.get("driver_saturation", {}).get("w_sat", 0.0),
+        oov_F_bind=terms.get("spool_binding", {}).get("F", 0.0),
+        oov_T_cf=terms.get("coupling_friction", {}).get("T_cf", 0.0),
+        oov_phi_soft=terms.get("soft_centre", {}).get("phi", 0.0),
+        oov_soft_ratio=terms.get("soft_centre", {}).get("ratio", 0.2),
         oov_f_rip=terms.get("supply_ripple", {}).get("f", 0.0),
         oov_ph_rip=terms.get("supply_ripple", {}).get("phase", 0.0),
         mf_f_aa=form["f_aa"], mf_pwm_delay=form["pwm_delay"], mf_pwm_quantum=form["pwm_quantum"],
