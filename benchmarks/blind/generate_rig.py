@@ -269,30 +269,30 @@ def search_magnitude(measure, target: float, m0: float, m_range: tuple, log, acc
     kept inside the bracket once found. Returns (m, value, tried) with the point nearest the
     target among those measured inside `accept` (or the best one overall)."""
     lo_m, hi_m = m_range
-    tried, below, above = [], lo_m, hi_m
+    tried, below, above = [], None, None     # the bracket, once measured on both sides
     m, slope = min(max(m0, lo_m), hi_m), 1.0
     for _ in range(max_iter):
         value = measure(m)
         tried.append((m, value))
         if value is None or value > target:
-            above = min(above, m)
+            above = m if above is None else min(above, m)
         else:
-            below = max(below, m)
+            below = m if below is None else max(below, m)
         if value is not None and abs(value / target - 1.0) < 0.08:
             break
         finite = [(math.log(mm), math.log(v)) for mm, v in tried if v is not None and v > 0]
         if value is None or value <= 0:
-            new = math.sqrt(below * above) if below > lo_m else m / 4
+            new = math.sqrt(below * above) if below is not None and above is not None else m / 4
         else:
             if len(finite) >= 2 and finite[-1][0] != finite[-2][0]:
                 slope = min(max((finite[-1][1] - finite[-2][1]) / (finite[-1][0] - finite[-2][0]), 0.2), 5.0)
             new = math.exp(finite[-1][0] + max(min((math.log(target) - finite[-1][1]) / slope, 2.5), -2.5))
-        if below > lo_m and above < hi_m:
+        if below is not None and above is not None:   # bisect in log m when the secant leaves the bracket
             a, b = math.log(below), math.log(above)
             if not (a + 0.1 * (b - a) < math.log(new) < b - 0.1 * (b - a)):
                 new = math.exp(0.5 * (a + b))
         new = min(max(new, lo_m), hi_m)
-        if new == m:
+        if new == m or (below is not None and above is not None and above / below < 1.0 + 1e-4):
             break
         m = new
     good = [(abs(math.log(v / target)), mm, v) for mm, v in tried if v is not None and v > 0
@@ -341,10 +341,40 @@ def conceal(kind_names, category, recs, model_form, baseline, rng, log):
         details.append({"kind": name, "magnitude": m, "sign": sign, "choice": choice, "search_nrmse": value,
                         "target": target, "at_range_limit": bool(m in kind.m_range),
                         "tried": [[mm, v] for mm, v in tried]})
+    truth = _merge(parts)
+    if category == "two":   # the pair together must show: scale both magnitudes by one factor
+        builders = [(ALL_KINDS[d["kind"]], d) for d in details]
+
+        def pair_at(k):
+            return _merge([(_oov_with_draws(kind, rng) if kind.category == "oov" else kind.build)(
+                min(max(d["magnitude"] * k, kind.m_range[0]), kind.m_range[1]), d["sign"], d["choice"])
+                for kind, d in builders])
+
+        def measure_pair(k):
+            try:
+                sig = simulate_set(recs, pair_at(k), model_form, SEARCH_RTOL)
+            except RuntimeError as exc:
+                log(f"    k = {k:.3g}: {exc}")
+                return None
+            return None if _slipped(sig) else max(set_nrmse(sig, baseline).values())
+
+        together = measure_pair(1.0)
+        if together is None or not (PAIR_ACCEPT[0] <= together <= PAIR_ACCEPT[1]):
+            k, together, _ = search_magnitude(measure_pair, 0.5 * sum(TARGET), 1.0, (1 / 30, 30.0), log,
+                                              accept=PAIR_ACCEPT)
+            truth = pair_at(k)
+            for kind, d in builders:
+                d["magnitude"] = min(max(d["magnitude"] * k, kind.m_range[0]), kind.m_range[1])
+                d["pair_factor"] = k
+        details.append({"pair_search_nrmse": together})
+    return truth, details
+
+
+def _merge(parts) -> Truth:
     truth = parts[0]
     for extra in parts[1:]:
         truth = truth.merged(extra)
-    return truth, details
+    return truth
 
 
 def _items(truth: Truth, details) -> dict:
@@ -417,16 +447,21 @@ def write_case(case_dir: Path, recs, recorded: list[dict], added: list[dict]):
         (rec_dir / f"{rec.name}.json").write_text(json.dumps(sidecar, indent=2) + "\n")
 
 
-def generate_case(index: int, category: str, kinds: list[str], seed: int, out: Path, log) -> dict:
-    case_seed = 1000 * seed + index
-    rng = np.random.default_rng(case_seed)
-    cpu0 = time.process_time()
+def case_setup(index: int, kinds: list[str], seed: int):
+    """(rng, recordings, model form, set nuisances) of a case: the draws come first from the
+    case seed, so a case's set can be rebuilt without its truth (oov_imitation.py)."""
+    rng = np.random.default_rng(1000 * seed + index)
     size = int(rng.choice([1, 6, int(rng.integers(14, 21))], p=[0.12, 0.3, 0.58]))
     needs_valve = "cavitation" in kinds
     recs = draw_recording_set(rng, STROKE, size, with_valve=rng.random() < 0.35 or needs_valve,
                               force_valve_square=needs_valve)
-    model_form = draw_model_form(rng)
-    set_nuisances = draw_set_nuisances(rng, FULL_SCALE)
+    return rng, recs, draw_model_form(rng), draw_set_nuisances(rng, FULL_SCALE)
+
+
+def generate_case(index: int, category: str, kinds: list[str], seed: int, out: Path, log) -> dict:
+    case_seed = 1000 * seed + index
+    cpu0 = time.process_time()
+    rng, recs, model_form, set_nuisances = case_setup(index, kinds, seed)
     name = f"case_{index:02d}"
     log(f"{name} seed {case_seed} {category:5s} {'+'.join(kinds) or 'control'}: {len(recs)} recordings, "
         f"{sum(r.duration for r in recs):.2f} s")
@@ -439,7 +474,8 @@ def generate_case(index: int, category: str, kinds: list[str], seed: int, out: P
     concealment = set_nrmse(final, base)
     model_form_size = set_nrmse(base, pure)
     worst = max(concealment.values())
-    concealable = category == "none" or CONCEALED[0] <= worst <= (PAIR_ACCEPT[1] if category == "two" else CONCEALED[1])
+    concealable = category == "none" or worst >= CONCEALED[0]     # big enough to be seen at all
+    in_window = category == "none" or CONCEALED[0] <= worst <= (PAIR_ACCEPT[1] if category == "two" else CONCEALED[1])
     recorded, added = [], []
     for rec, sig in zip(recs, final):
         cols, what = apply_nuisances(rng, rec.times, {"theta": sig["theta"], "x": sig["x"]},
@@ -458,6 +494,7 @@ def generate_case(index: int, category: str, kinds: list[str], seed: int, out: P
         "items": _items(truth, details),
         "concealment_nrmse": concealment,
         "concealable": bool(concealable),
+        "in_window": bool(in_window),
         "concealment_note": "; ".join(ALL_KINDS[k].note for k in kinds if ALL_KINDS[k].note),
         "difference_to_noise": {s: diff_rms[s] / noise_rms[s] for s in diff_rms},
         "model_form": model_form, "model_form_nrmse": model_form_size,
@@ -474,9 +511,9 @@ def generate_case(index: int, category: str, kinds: list[str], seed: int, out: P
         "cpu_seconds": time.process_time() - cpu0,
     }
     (case_dir / "truth.json").write_text(json.dumps(truth_json, indent=2, default=float) + "\n")
-    what = ", ".join(f"{d['kind']} m={d['magnitude']:.4g}" for d in details) or "-"
+    what = ", ".join(f"{d['kind']} m={d['magnitude']:.4g}" for d in details if "kind" in d) or "-"
     log(f"  -> {what}; NRMSE theta {concealment['theta']:.2%} x {concealment['x']:.2%}"
-        f"{'' if concealable else ' (NOT concealable at 1-2 %)'}; model form {max(model_form_size.values()):.2%}; "
+        f"{'' if concealable else ' (NOT concealable: below 1 %)'}{'' if in_window or not concealable else ' (outside 1-2 %)'}; model form {max(model_form_size.values()):.2%}; "
         f"{truth_json['cpu_seconds']:.0f} s CPU")
     return truth_json
 
