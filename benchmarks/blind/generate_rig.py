@@ -377,7 +377,7 @@ def _merge(parts) -> Truth:
     return truth
 
 
-def _items(truth: Truth, details) -> dict:
+def _items(truth: Truth) -> dict:
     """token -> {param: {true, off, scale}}: what the scorer compares (docs/physics.md names)."""
     items = {}
     inverse = {"bulk_modulus", "l_land", "f_x", "f_theta"}
@@ -428,7 +428,7 @@ def _expected(category: str, concealable: bool) -> dict:
     return {"verdicts": ["explained"], "rule": "exactly the hidden items (up to the stated equivalences)"}
 
 
-def write_case(case_dir: Path, recs, recorded: list[dict], added: list[dict]):
+def write_case(case_dir: Path, recs, recorded: list[dict]):
     rec_dir = case_dir / "recordings"
     if rec_dir.exists():
         shutil.rmtree(rec_dir)
@@ -483,7 +483,7 @@ def generate_case(index: int, category: str, kinds: list[str], seed: int, out: P
         recorded.append(cols)
         added.append(what)
     case_dir = out / name
-    write_case(case_dir, recs, recorded, added)
+    write_case(case_dir, recs, recorded)
     noise_rms = {s: math.sqrt(np.mean([a[s]["noise_rms"] ** 2 for a in added])) for s in ("theta", "x")}
     diff_rms = {s: math.sqrt(sum(float(np.sum((f[s] - b[s]) ** 2)) for f, b in zip(final, base))
                              / sum(len(f[s]) for f in final)) for s in ("theta", "x")}
@@ -491,7 +491,7 @@ def generate_case(index: int, category: str, kinds: list[str], seed: int, out: P
         "case": name, "case_seed": case_seed, "category": category, "kinds": kinds,
         **_truth_record(truth),
         "nominal_params": P.to_dict(),
-        "items": _items(truth, details),
+        "items": _items(truth),
         "concealment_nrmse": concealment,
         "concealable": bool(concealable),
         "in_window": bool(in_window),
@@ -512,9 +512,11 @@ def generate_case(index: int, category: str, kinds: list[str], seed: int, out: P
     }
     (case_dir / "truth.json").write_text(json.dumps(truth_json, indent=2, default=float) + "\n")
     what = ", ".join(f"{d['kind']} m={d['magnitude']:.4g}" for d in details if "kind" in d) or "-"
-    log(f"  -> {what}; NRMSE theta {concealment['theta']:.2%} x {concealment['x']:.2%}"
-        f"{'' if concealable else ' (NOT concealable: below 1 %)'}{'' if in_window or not concealable else ' (outside 1-2 %)'}; model form {max(model_form_size.values()):.2%}; "
-        f"{truth_json['cpu_seconds']:.0f} s CPU")
+    flag = "" if concealable else " (NOT concealable: below 1 %)"
+    if concealable and not in_window:
+        flag = " (outside 1-2 %)"
+    log(f"  -> {what}; NRMSE theta {concealment['theta']:.2%} x {concealment['x']:.2%}{flag}; "
+        f"model form {max(model_form_size.values()):.2%}; {truth_json['cpu_seconds']:.0f} s CPU")
     return truth_json
 
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from signals import Signal, from_command
+from signals import from_command
 
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "reference.c"
