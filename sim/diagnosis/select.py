@@ -50,11 +50,12 @@ from .fit import FitResult, build_spec, evaluate_values, fit
 from .replay import SCREEN_TIMESTEP_S
 from .residuals import chi_square, evaluate
 
-__all__ = ["PENALTY_PER_PARAMETER", "CHI_SQUARE_PER_PARAMETER", "MODEL_FORM_SHARE", "MIN_SHARE", "MAX_EFFECTS",
+__all__ = ["PENALTY_PER_PARAMETER", "ASSUMPTION_CHARGE", "assumptions", "CHI_SQUARE_PER_PARAMETER", "MODEL_FORM_SHARE", "MIN_SHARE", "MAX_EFFECTS",
            "FAMILIES", "EQUIVALENT_SHARE", "Splits",
            "Screened", "Candidate", "split", "screen", "run_stage", "acceptance"]
 
 PENALTY_PER_PARAMETER = 0.5          # score units: ranks candidates (Occam)
+ASSUMPTION_CHARGE = 0.05             # score units per assumed parameter: breaks ties (assumptions)
 CHI_SQUARE_PER_PARAMETER = 25.0      # a 5-sigma improvement of the selection split's chi-square
 MODEL_FORM_SHARE = 0.5               # ... and half of what a floor-sized model-form misfit adds there
 MIN_SHARE = (0.2, 0.3)        # first stage, later stages
@@ -353,8 +354,25 @@ def run_stage(ctx, base, *, prior, hyps, fit_idx, judge_idx, quick, stage, base_
                                        n_params=1 + len(c.screened.hypothesis.companions), share=share)
     # best first, each parameter charged what it must buy (Occam: of two that explain alike,
     # the one with fewer parameters, e.g. coil_lag before the voltage drive it is a limit of)
-    judged.sort(key=lambda c: c.heldout_score + PENALTY_PER_PARAMETER * (1 + len(c.screened.hypothesis.companions)))
+    # and, of two that explain alike, the one that assumes less: each parameter an effect holds at
+    # an assumed value or ties to its knob (breakaway_friction's T_f = T_s/2) is charged
+    # ASSUMPTION_CHARGE, about one standard deviation of a selection score
+    judged.sort(key=lambda c: c.heldout_score + PENALTY_PER_PARAMETER * (1 + len(c.screened.hypothesis.companions))
+                + ASSUMPTION_CHARGE * assumptions(c.screened.hypothesis))
     return screened, judged
+
+
+def assumptions(hypothesis) -> int:
+    """How many parameters of its effect a hypothesis holds at an assumed value or ties to its
+    knob (and its companions'): breakaway_friction (T_f = T_s/2) assumes one where
+    rotary_friction, the Coulomb law it generalises, assumes none."""
+    own = len(hypothesis.fixed)
+    if hypothesis.derived is not None:
+        try:
+            own += len(hypothesis.derived(1.0))
+        except Exception:   # a derived map that needs more than a value: count it once
+            own += 1
+    return own + sum(assumptions(c) for c in hypothesis.companions)
 
 
 def acceptance(targets, base_judge, judge_eval, *, fit_gain: float, n_params: int, share: float) -> tuple[bool, str]:

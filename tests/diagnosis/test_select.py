@@ -40,3 +40,18 @@ def test_names_do_not_matter_and_the_most_affected_are_dealt_first():
     severity = [0.0, 0.0, 9.0, 8.0, 7.0, 0.0]
     sp = split(a, severity)
     assert {2, 3, 4} & set(sp.fit) and {2, 3, 4} & set(sp.selection) and {2, 3, 4} & set(sp.test)
+
+
+def test_of_two_that_explain_alike_the_one_that_assumes_less():
+    """The tie-break charge counts what an effect assumes: breakaway_friction ties T_f to its
+    knob (T_f = T_s/2), rotary_friction (the Coulomb law it generalises) assumes nothing, the
+    voltage drive holds R_ph where coil_lag (its limit) holds nothing."""
+    from valve2d import PAPER
+    from valve2d.sim.diagnosis.hypotheses import vocabulary
+    from valve2d.sim.diagnosis.select import ASSUMPTION_CHARGE, PENALTY_PER_PARAMETER, assumptions
+
+    h = {x.key: x for x in vocabulary(PAPER)}
+    assert assumptions(h["rotary_friction"]) == 0 and assumptions(h["coil_lag"]) == 0
+    assert assumptions(h["breakaway_friction"]) == 1
+    assert assumptions(h["voltage_drive"]) >= 1
+    assert 0 < ASSUMPTION_CHARGE < 0.2 * PENALTY_PER_PARAMETER   # never outweighs a fitted parameter
