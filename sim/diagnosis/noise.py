@@ -65,7 +65,7 @@ from scipy.fft import next_fast_len
 from .spectral import mad_sigma, periodogram, psd
 
 __all__ = ["MODEL_FORM_FLOOR", "SET_TOLERANCE", "RECORDING_TOLERANCE", "Z_SIGNIFICANT",
-           "BandLimit", "band_limit", "NoiseSpectrum", "Excess", "pooled", "white_noise_sigma",
+           "BandLimit", "band_limit", "NoiseSpectrum", "with_input_noise", "Excess", "pooled", "white_noise_sigma",
            "spectral_noise_sigma", "spectrum_from_segments", "white_spectrum", "mean_spectrum", "extend_low"]
 
 MODEL_FORM_FLOOR = 0.005
@@ -325,6 +325,24 @@ def mean_spectrum(spectra: list[NoiseSpectrum], sample_rate_hz: float, source: s
     band_dof = tuple(float(sum(s.dof_at(fi) for s in spectra)) for fi in f)
     return NoiseSpectrum(f, dens, sample_rate_hz, source, dof, floor, band_dof,
                          resolved_hz=min(s.resolved_hz for s in spectra))
+
+
+def with_input_noise(own: NoiseSpectrum, input_noise: NoiseSpectrum, gain: float, tau: float) -> NoiseSpectrum:
+    """`own` (the x sensor's noise on the valve rig) plus the imposed input's sensor noise as
+    x answers it: the rig imposes the true rotation, the replay the recorded one, so the
+    theta sensor's noise S_theta reaches the residual of x through the valve,
+    gain^2 S_theta(f) / (1 + (2 pi f tau)^2) (gain = R tan(beta), tau = tau_v: the servo
+    screw's first-order response, docs/physics.md 3)."""
+    lo = max(min(float(own.freqs[0]), float(input_noise.freqs[0])), 1e-3)
+    hi = 0.5 * own.sample_rate_hz
+    f = np.unique(np.concatenate([own.freqs[(own.freqs >= lo) & (own.freqs <= hi)],
+                                  np.geomspace(lo, hi, 64)]))
+    base = np.exp(np.interp(np.log(f), np.log(np.maximum(own.freqs, 1e-9)), np.log(np.maximum(own.density, 1e-300))))
+    added = gain**2 * input_noise.at(f) / (1.0 + (2 * np.pi * f * tau) ** 2)
+    band_dof = tuple(float(min(own.dof_at(fi), input_noise.dof_at(fi))) for fi in f)
+    return NoiseSpectrum(f, base + added, own.sample_rate_hz, own.source + ", with the imposed theta's sensor noise",
+                         min(own.dof, input_noise.dof), own.floor, band_dof, own.replay,
+                         max(own.resolved_hz, input_noise.resolved_hz))
 
 
 def extend_low(own: NoiseSpectrum, donors: list[NoiseSpectrum]) -> NoiseSpectrum:

@@ -42,6 +42,7 @@ from .noise import (
     band_limit,
     extend_low,
     mean_spectrum,
+    with_input_noise,
     pooled,
     spectral_noise_sigma,
     spectrum_from_segments,
@@ -459,6 +460,17 @@ def estimate_noise(targets: list[Target], preds: list, indices: list[int], contr
             spec = white_spectrum(sigma, tg.info.sample_rate_hz, "assumed white (level above the valve's response)",
                                   floor=floor)
         tg.noise[sig] = spec
+    # the valve rig: the replay imposes the recorded theta, the rig imposed the true one, so the
+    # theta sensor's noise (the set's digital recordings', the same sensor) reaches x's residual
+    theta_donors = [s for (j, s2), s in own.items() if s2 == "theta"]
+    for i in indices:
+        tg = targets[i]
+        if tg.info.experiment != "valve" or "x" not in tg.noise or not theta_donors:
+            continue
+        s_theta = mean_spectrum(theta_donors, tg.info.sample_rate_hz, "theta sensor")
+        if s_theta is not None:
+            tg.noise["x"] = with_input_noise(tg.noise["x"], s_theta, tg.params.screw_lead,
+                                             valve_time_constant(tg.params))
     # the valve rig's imposed jumps: where in its sample interval a jump happened is unknown
     # (+-half a sample, uniform), and x answers a timing error d of a jump A with
     # A d / tau_v exp(-t/tau_v): per jump A^2 T_s^2 / (24 tau_v) of energy, spread like a lag

@@ -125,3 +125,21 @@ def test_excess_test_and_pooling():
     assert loud.excess_nrmse == pytest.approx(math.sqrt(2.0e-4 - 1.0e-6))
     both = pooled([quiet, loud])
     assert both.mean_square == pytest.approx(0.5 * (1.0e-6 + 2.0e-4)) and both.samples == 2000
+
+
+def test_valve_rig_x_noise_includes_the_imposed_thetas_sensor_noise():
+    """On the valve rig the replay imposes the recorded theta: its sensor noise reaches x
+    through the servo screw's first-order response, gain^2 S_theta / (1 + (2 pi f tau)^2)
+    (docs/physics.md 3), added to the x sensor's own noise."""
+    import math
+
+    from valve2d.sim.diagnosis.noise import white_spectrum, with_input_noise
+
+    fs = 20000.0
+    s_x = white_spectrum(1e-6, fs)
+    s_theta = white_spectrum(2e-4, fs)
+    gain, tau = 6e-3 * math.tan(0.8), 0.853e-3
+    total = with_input_noise(s_x, s_theta, gain, tau)
+    for f in (1.0, 30.0, 187.0, 1000.0, 5000.0):
+        want = 2 * 1e-6**2 / fs + gain**2 * 2 * 2e-4**2 / fs / (1 + (2 * math.pi * f * tau) ** 2)
+        assert float(total.at(f)) == pytest.approx(want, rel=0.02)
