@@ -554,6 +554,13 @@ def _limitations(infos, compared, targets) -> list[str]:
     if not any(inf.experiment == "valve" for inf in infos):
         out.append("no valve-rig recording (spool rotation imposed): the pilot stage is seen only through the "
                    "stepper")
+    dwells = {round(infos[i].amplitude_frac, 2) for i in compared
+              if infos[i].periodic and infos[i].amplitude_frac is not None}
+    if len(dwells) == 1:
+        out.append("periodic recordings at one amplitude only: how the response depends on amplitude is not "
+                   "tested, so a term that grows with speed or stroke differently from the one named (quadratic "
+                   "instead of viscous damping, say) could not be told apart from it; dwells at several "
+                   "amplitudes would")
     del kinds
     return out
 
