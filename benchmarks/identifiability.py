@@ -343,6 +343,8 @@ def measure(quick: bool = False, plan=None, only: tuple | None = None, discrimin
     """Everything the report needs. `plan` (default: the standard campaign), `only` (hypothesis
     keys), `typical` ({key: m} for every hypothesis: no search; needed for another plan) serve
     the test."""
+    if plan is not None and typical is None:
+        raise ValueError("the typical-value search runs on the standard campaign: another plan needs `typical`")
     cpu0 = time.process_time()
     campaign = Campaign(list(plan) if plan is not None else campaign_plan(P))
     hyps = vocabulary(P, only=only)
