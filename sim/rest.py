@@ -38,7 +38,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 from . import laws
 from .errors import Valve2dError
@@ -130,6 +129,7 @@ class _StaticBridge:
                 span *= 2.0
             if not net(lo) >= 0.0 >= net(hi):
                 raise Valve2dError("no rest state: continuity has no root with the discovered chamber flow")
+            from scipy.optimize import brentq  # here, not at the top: scipy.optimize costs 0.5 s of start-up
             p_c = brentq(net, lo, hi, xtol=1e-9, rtol=1e-15, maxiter=200)
         jet = laws.library().v2d_jet_force(ctypes.byref(self.bp), e, p_c, None, None) if self.jet else 0.0
         return p_c, jet
@@ -155,6 +155,7 @@ class _StaticBridge:
             raise Valve2dError(f"no rest state: at theta = {theta:g} rad the bridge cannot hold the spool "
                                f"even with one hole fully open (chamber leak G_l = {self.leak:g} m^3/(s Pa), "
                                f"centring spring k_a = {p.k_a:g} N/m)")
+        from scipy.optimize import brentq  # here: a run at the null never needs it (start-up)
         x = brentq(residual, lo, hi, xtol=1e-18, rtol=1e-15, maxiter=200)
         p_c, jet = self.pressure_and_jet(lead * theta - x, theta, rotor, x)
         return x, p_c, jet

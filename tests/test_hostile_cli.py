@@ -372,6 +372,19 @@ def test_help_is_fast_because_it_imports_no_subcommand():
     assert out.strip().endswith("[]"), out
 
 
+def test_a_run_at_the_null_imports_no_optimiser_matplotlib_or_control(tmp_path):
+    """The first step of `valve2d simulate` stays under a second (benchmarks/startup_benchmark.py):
+    a run from rest at the null needs no root finder (docs/physics.md 7), so scipy.optimize,
+    matplotlib and python-control stay unimported."""
+    out_csv = tmp_path / "r.csv"
+    code = ("import sys\nfrom valve2d.sim.cli import main\n"
+            f"main(['simulate', '--step', '0.1', '--duration', '25e-6', '--out', {str(out_csv)!r}])\n"
+            "heavy = [m for m in ('scipy.optimize', 'matplotlib', 'control', 'imageio') if m in sys.modules]\n"
+            "print(heavy)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout
+    assert out.strip().endswith("[]"), out
+
+
 def test_progress_totals_are_the_ticks_made(monkeypatch):
     """Every bar's total is the number of ticks its analysis makes (no jump, no overrun)."""
     import valve2d.sim.audit as audit_mod
