@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from oracle import nrmse, oracle_simulate
 from test_oracle import EVERY_EFFECT
+
 from valve2d import PAPER as P
 from valve2d import Sine, Step
 

@@ -89,6 +89,7 @@ def test_scorer_reads_partial_diagnoses():
     assert partial["correct"]
     found = score_rig.score_case(TRUTH_OOV, {"verdict": "explained", "explanation": [
         {"effect": "torque on the spool rotation", "discovered": True, "port": "spool rotation",
-         "term": "-c*theta'*|theta'| (quadratic)", "fit": {"heldout_nrmse_before": 0.02, "heldout_nrmse_after": 0.01}}]})
+         "term": "-c*theta'*|theta'| (quadratic)",
+         "fit": {"heldout_nrmse_before": 0.02, "heldout_nrmse_after": 0.01}}]})
     assert found["correct"] and found["discovery"] == [{"port": True, "shape": True, "improved_heldout": True}]
     assert score_rig.score_case(TRUTH_OOV, None)["verdict"] == "failed"

@@ -47,8 +47,8 @@ sys.path.insert(0, str(HERE / "reference"))
 sys.path.insert(0, str(HERE))
 
 from reference import reference_simulate  # noqa: E402
-from rig_recordings import (PREROLL_S, apply_nuisances, draw_model_form, draw_recording_set,  # noqa: E402
-                            draw_set_nuisances)
+from rig_recordings import PREROLL_S, apply_nuisances, draw_model_form, draw_recording_set, draw_set_nuisances  # noqa: E402
+
 from valve2d.sim.parameters import PAPER  # noqa: E402
 
 DEFAULT_OUT = HERE / "out_rig"
@@ -70,7 +70,7 @@ class Truth:
     recal: dict = field(default_factory=dict)       # {param: true value}
     oov: dict = field(default_factory=dict)         # {term: {param: value}}
 
-    def merged(self, other: "Truth") -> "Truth":
+    def merged(self, other: Truth) -> Truth:
         return Truth({**self.effects, **other.effects}, {**self.recal, **other.recal}, {**self.oov, **other.oov})
 
 
@@ -112,8 +112,9 @@ VOCABULARY_KINDS = [
     Kind("sensor_delay", "one", _eff("sensor_delay", **{"tau_x": lambda m, s, c: m if c == "x" else 0.0,
                                                        "tau_theta": lambda m, s, c: m if c == "theta" else 0.0}),
          2e-5, (1e-7, 1e-3), choices=("x", "theta")),
-    Kind("sensor_gain", "one", _eff("sensor_gain", **{"k_x": lambda m, s, c: math.exp(s * m) if c == "x" else 1.0,
-                                                     "k_theta": lambda m, s, c: math.exp(s * m) if c == "theta" else 1.0}),
+    Kind("sensor_gain", "one", _eff("sensor_gain", **{
+        "k_x": lambda m, s, c: math.exp(s * m) if c == "x" else 1.0,
+        "k_theta": lambda m, s, c: math.exp(s * m) if c == "theta" else 1.0}),
          0.015, (1e-4, 0.3), signed=True, choices=("x", "theta")),
     Kind("flow_force", "one", _eff("flow_force", phi_j=lambda m, s, c: 1.2043, k_f=lambda m, s, c: m), 0.6,
          (0.05, 1.5), note="physical k_f about 0.5-1.5 (velocity and contraction coefficients)"),
@@ -130,8 +131,9 @@ VOCABULARY_KINDS = [
          4e-3, (1e-5, 0.1), note="T_f = T_s/2, w_s = 0.1 rad/s"),
     Kind("coupling_backlash", "one", _eff("coupling_backlash", b_l=lambda m, s, c: m), 1.5e-3, (1e-6, 0.02),
          note="up to about 1 deg of play"),
-    Kind("sensor_lowpass", "one", _eff("sensor_lowpass", **{"f_x": lambda m, s, c: 1.0 / m if c == "x" else 0.0,
-                                                           "f_theta": lambda m, s, c: 1.0 / m if c == "theta" else 0.0}),
+    Kind("sensor_lowpass", "one", _eff("sensor_lowpass", **{
+        "f_x": lambda m, s, c: 1.0 / m if c == "x" else 0.0,
+        "f_theta": lambda m, s, c: 1.0 / m if c == "theta" else 0.0}),
          1.0 / 3000.0, (1e-6, 1.0 / 200.0), choices=("x", "theta"), note="m = 1/f; f >= 200 Hz"),
     Kind("cavitation", "one", _eff("cavitation", p_v=lambda m, s, c: m), 0.0, (0.0, 0.0),
          note="largest physical p_v: 0 Pa gauge (air release at tank pressure); not searched"),
@@ -159,24 +161,29 @@ def _oov(term, **params):
 OOV_KINDS = [
     Kind("oov:torque_harmonic", "oov", _oov("torque_harmonic", T_2=lambda m, s, c: s * m), 0.01, (1e-5, 0.036),
          signed=True, port="rotor",
-         shape="periodic in the electrical angle: T_2*sin(2*Z*(theta_m - theta_r)), a second harmonic of the torque-angle curve",
+         shape=("periodic in the electrical angle: T_2*sin(2*Z*(theta_m - theta_r)), a second harmonic of the "
+                "torque-angle curve"),
          note="a hybrid stepper's torque-angle curve is not a pure sine; |T_2| up to 20 % of T_m"),
     Kind("oov:driver_saturation", "oov", _oov("driver_saturation", w_sat=lambda m, s, c: 1.0 / m), 1.0 / 150.0,
          (1.0 / 5000.0, 1.0 / 40.0), port="rotor",
-         shape="the field torque falls with the rotor speed: T_e/(1 + |theta_r'|/w_sat) (the driver's voltage runs out)",
+         shape=("the field torque falls with the rotor speed: T_e/(1 + |theta_r'|/w_sat) (the driver's voltage runs "
+                "out)"),
          note="m = 1/w_sat; w_sat >= 40 rad/s"),
     Kind("oov:quadratic_drag", "oov", _oov("quadratic_drag", c=lambda m, s, c: m), 5e-6, (1e-9, 1e-3),
          port="spool_rotation", shape="quadratic in the spool speed: -c*theta'*|theta'| (turbulent windage)"),
     Kind("oov:spool_binding", "oov", _oov("spool_binding", F=lambda m, s, c: m), 300.0, (1.0, 1000.0), port="slide",
-         shape="a Coulomb force on the slide growing with the stroke: -F*(x/x_full)^2*tanh(x'/1e-4) (a spool binding at its ends)",
+         shape=("a Coulomb force on the slide growing with the stroke: -F*(x/x_full)^2*tanh(x'/1e-4) (a spool binding "
+                "at its ends)"),
          note="forces on the slide show through the bridge's 2.2e7 N/m only at the 100 N scale (spool_friction too)"),
     Kind("oov:supply_droop", "oov", _oov("supply_droop", R_sup=lambda m, s, c: m), 2e11, (1e9, 1e12),
          port="chamber_flow",
-         shape="the supply pressure at hole A falls with its flow: p_s,eff = p_s - R_sup*Q_A (a restrictive supply line)",
+         shape=("the supply pressure at hole A falls with its flow: p_s,eff = p_s - R_sup*Q_A (a restrictive supply "
+                "line)"),
          note="R_sup = 5e11 Pa s/m^3 drops 3.5 MPa at the bridge's quiescent flow"),
     Kind("oov:soft_centre", "oov", _oov("soft_centre", phi=lambda m, s, c: m, ratio=lambda m, s, c: 0.2), 4e-4,
          (1e-6, 0.01), port="coupling",
-         shape="a soft centre in the coupling: stiffness 0.2*k_t for |theta_r - theta| < phi, k_t beyond (an elastomer spider)"),
+         shape=("a soft centre in the coupling: stiffness 0.2*k_t for |theta_r - theta| < phi, k_t beyond (an "
+                "elastomer spider)")),
     Kind("oov:sensor_hysteresis", "oov", None, 0.004, (1e-5, 0.05), choices=("x", "theta"), port="sensor",
          shape="a play operator (hysteresis) between the true and the measured signal, total width w*full scale"),
     Kind("oov:sensor_cubic", "oov", None, 0.04, (1e-4, 0.3), signed=True, choices=("x", "theta"), port="sensor",

@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import signal as sps
-
 from signals import Signal, chirp, constant, piecewise_linear, ramp, sine, step
 
 RATES_HZ = (5000.0, 10000.0, 25000.0, 50000.0, 8000.0, 12800.0, 16384.0, 20480.0, 44100.0)
@@ -169,8 +168,9 @@ def draw_valve(rng, stroke: float, shape: str, scale: float = 1.0):
             sig = sig + ramp(new - level, t, t + rise)
             level, t = new, t + half
         sig = sig + ramp(-level, t, t + rise)
-        return sig, t + _u(rng, 0.01, 0.02), \
-            f"imposed square wave {amp / stroke:.0%} of stroke, {half * 1e3:.1f} ms half period, {rise * 1e6:.0f} us ramps"
+        return sig, t + _u(rng, 0.01, 0.02), (
+            f"imposed square wave {amp / stroke:.0%} of stroke, {half * 1e3:.1f} ms half period, "
+            f"{rise * 1e6:.0f} us ramps")
     raise ValueError(shape)
 
 

@@ -254,7 +254,8 @@ def _fmt_truth(t: dict) -> str:
     for o in t.get("oov", []):
         shown = {k: v for k, v in o["params"].items() if isinstance(v, (int, float))}
         extra = o["params"].get("signal")
-        parts.append(f"OOV {o['term']}{f'[{extra}]' if extra else ''} " + ", ".join(f"{k}={v:.3g}" for k, v in shown.items())
+        parts.append(f"OOV {o['term']}{f'[{extra}]' if extra else ''} "
+                     + ", ".join(f"{k}={v:.3g}" for k, v in shown.items())
                      + f" @ {o['port']}")
     return "; ".join(parts) or "none (control)"
 

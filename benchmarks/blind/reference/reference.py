@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
 from signals import from_command
 
 HERE = Path(__file__).resolve().parent

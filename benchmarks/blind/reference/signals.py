@@ -42,7 +42,7 @@ class Signal:
                 out = out + a * np.clip((t - t0) / (t1 - t0), 0.0, 1.0)
         return out
 
-    def __add__(self, other: "Signal") -> "Signal":
+    def __add__(self, other: Signal) -> Signal:
         return Signal(self.parts + other.parts)
 
     def components(self) -> np.ndarray:
