@@ -66,11 +66,13 @@ MAX_EFFECTS = 2
 # and 1/T_m; a dead band in the coupling, breakaway and Coulomb friction all flatten
 # small-stroke motion; a phase-current lag and the voltage drive lag alike; a clearance
 # leak and the clearance geometry both leak; a sensor delay and a sensor low-pass both
-# lag. When one of a family leads the screen, all are refined and judged, so that
-# equally good ones are named as such (engine.py) with the experiment that separates
-# them (discriminate.py).
+# lag; laminar orifices near the null change the flow gain there (measured:
+# benchmarks/results/identifiability.md, 15-21 % of its change left by h0, C_d or p_s).
+# When one of a family leads the screen, all are refined and judged, so that equally good
+# ones are named as such (engine.py) with the experiment that separates them
+# (discriminate.py).
 FAMILIES = (
-    frozenset({"supply_pressure", "recalibration:h0", "recalibration:C_d"}),
+    frozenset({"supply_pressure", "recalibration:h0", "recalibration:C_d", "laminar_transition"}),
     frozenset({"recalibration:J_g", "recalibration:T_m"}),
     frozenset({"coupling_backlash", "breakaway_friction", "rotary_friction"}),
     frozenset({"coil_lag", "voltage_drive"}),
