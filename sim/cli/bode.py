@@ -6,6 +6,7 @@ import sys
 
 from .options import (
     add_progress_argument,
+    add_sweep_arguments,
     add_valve_arguments,
     check_budget,
     parse_amplitudes,
@@ -39,11 +40,7 @@ def configure_parser(p) -> None:
 
     p.description = "Frequency response of the simulated valve: sine dwells across amplitudes and frequencies."
     p.epilog = _EXAMPLES
-    p.add_argument("--amplitudes", default=",".join(f"{a:g}" for a in DEFAULT_AMPLITUDES), metavar="A,B,...",
-                   help="comma-separated amplitudes, fractions of the full stroke in (0, 1]")
-    p.add_argument("--freqs", default=None, metavar="F0:F1:N",
-                   help=f"N log-spaced frequencies from F0 to F1 [Hz] (default {DEFAULT_F_MIN_HZ:g} Hz to 0.95 of "
-                        f"the Nyquist frequency 1/(2T), {DEFAULT_POINTS} points)")
+    add_sweep_arguments(p, DEFAULT_AMPLITUDES, DEFAULT_F_MIN_HZ, DEFAULT_POINTS, 0.95)
     p.add_argument("--experiment", default="digital", choices=list(EXPERIMENTS),
                    help="digital: u -> controller -> valve; valve: the spool rotation imposed (paper Fig. 4)")
     add_valve_arguments(p)

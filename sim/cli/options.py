@@ -18,7 +18,7 @@ import warnings
 from ..errors import Valve2dError
 from ..io import check_output_file, prepare_output_dir
 
-__all__ = ["add_valve_arguments", "valve_from_args", "add_progress_argument", "progress_enabled",
+__all__ = ["add_valve_arguments", "add_sweep_arguments", "valve_from_args", "add_progress_argument", "progress_enabled",
            "parse_number_list", "parse_amplitudes", "parse_frequencies", "check_output_file",
            "prepare_output_dir", "prepare_outputs", "check_budget", "estimate_cost", "quiet_library_warnings",
            "MODES"]
@@ -102,6 +102,15 @@ def valve_from_args(args):
 # ---------------------------------------------------------------------------
 # progress
 # ---------------------------------------------------------------------------
+def add_sweep_arguments(p, amplitudes, f_min_hz: float, points: int, nyquist_fraction: float) -> None:
+    """--amplitudes and --freqs of a sine-dwell sweep (bode, steploss), with their defaults."""
+    p.add_argument("--amplitudes", default=",".join(f"{a:g}" for a in amplitudes), metavar="A,B,...",
+                   help="comma-separated amplitudes, fractions of the full stroke in (0, 1]")
+    p.add_argument("--freqs", default=None, metavar="F0:F1:N",
+                   help=f"N log-spaced frequencies from F0 to F1 [Hz] (default {f_min_hz:g} Hz to {nyquist_fraction:g} "
+                        f"of the Nyquist frequency 1/(2T), {points} points)")
+
+
 def add_progress_argument(p) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 

@@ -7,6 +7,7 @@ import math
 from ..errors import Valve2dError
 from .options import (
     add_progress_argument,
+    add_sweep_arguments,
     add_valve_arguments,
     check_budget,
     parse_amplitudes,
@@ -39,11 +40,7 @@ def configure_parser(p) -> None:
     p.description = ("Where the stepper loses steps: sine dwells over amplitude x frequency, repeated with the "
                      "controller's rate limit theta_v/T scaled, against the paper's step-loss bounds.")
     p.epilog = _EXAMPLES
-    p.add_argument("--amplitudes", default=",".join(f"{a:g}" for a in DEFAULT_AMPLITUDES), metavar="A,B,...",
-                   help="comma-separated amplitudes, fractions of the full stroke in (0, 1]")
-    p.add_argument("--freqs", default=None, metavar="F0:F1:N",
-                   help=f"N log-spaced frequencies from F0 to F1 [Hz] (default {DEFAULT_F_MIN_HZ:g} Hz to 0.9 of "
-                        f"the Nyquist frequency 1/(2T), {DEFAULT_POINTS} points)")
+    add_sweep_arguments(p, DEFAULT_AMPLITUDES, DEFAULT_F_MIN_HZ, DEFAULT_POINTS, 0.9)
     p.add_argument("--rate-factors", default=",".join(f"{k:g}" for k in DEFAULT_RATE_FACTORS), metavar="K,L,...",
                    help="multipliers of the rate limit theta_v/T (theta_v scaled, T kept)")
     add_valve_arguments(p)
