@@ -487,12 +487,12 @@ def _discovery(diag, ctx, splits, nominal, chosen, hyps, ev_nom, nom_judge, quic
                    for e in entries]
     listed = [e.to_json() for e in entries]
     own = penalised(disc, n_base)
+    vocabulary_score = chosen[-1][0].heldout_score + PENALTY_PER_PARAMETER * n_voc if chosen else math.inf
     if chosen and not on_vocabulary:
         # a discovered model on the nominal base would *replace* the vocabulary's accepted
         # explanation (named physics) by terms outside it: it must then be better by one more
         # parameter's worth, a prior for the vocabulary (a chamber inflow ~ x' is the bridge's
         # flow gain, i.e. C_d, under another name)
-        vocabulary_score = chosen[-1][0].heldout_score + PENALTY_PER_PARAMETER * n_voc
         if vocabulary_score <= own + PENALTY_PER_PARAMETER:
             summary["candidate"] = listed
             summary["note"] = (f"a discovered model on the nominal model is not clearly better than the "
@@ -502,7 +502,6 @@ def _discovery(diag, ctx, splits, nominal, chosen, hyps, ev_nom, nom_judge, quic
                                f"not claimed")
             return None
     if diag.verdict == "explained" and chosen:
-        vocabulary_score = chosen[-1][0].heldout_score + PENALTY_PER_PARAMETER * n_voc
         if vocabulary_score <= own:
             summary["candidate"] = listed
             summary["note"] = (f"a discovered model is not better than the vocabulary's accepted explanation "

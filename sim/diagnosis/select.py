@@ -370,10 +370,7 @@ def assumptions(hypothesis) -> int:
     rotary_friction, the Coulomb law it generalises, assumes none."""
     own = len(hypothesis.fixed)
     if hypothesis.derived is not None:
-        try:
-            own += len(hypothesis.derived(1.0))
-        except Exception:   # a derived map that needs more than a value: count it once
-            own += 1
+        own += len(hypothesis.derived(1.0))
     return own + sum(assumptions(c) for c in hypothesis.companions)
 
 
