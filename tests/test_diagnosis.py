@@ -337,3 +337,37 @@ def test_nominal_belief_from_sidecar_effects_and_params_file(tmp_path):
     pfile.write_text("J_g = 1.8e-6\n")
     res = diagnose(d2, params_file=pfile, quick=True, progress=False).result
     assert res["verdict"] == "no_mismatch" and res["nominal"]["params_from"] == str(pfile)
+
+
+# ------------------------------------------------------------------ do the recordings agree on a value?
+def _consistency(res, name):
+    return next(c for c in res["consistency"] if c["parameter"] == name)
+
+
+def test_a_gain_that_grows_with_stroke_is_not_one_constant_gain(tmp_path):
+    """An x sensor with a cubic term (outside the vocabulary) offered only a constant gain: the
+    small-stroke and large-stroke recordings want different gains. The fit's value is not one
+    value across the recordings, and the diagnosis says so in `remaining`, never silence."""
+    res = diagnose(K.write_set(tmp_path / "cubic", post=K.x_sensor(cubic=0.6), seed=11), quick=True,
+                   progress=False, only=("sensor_gain[x]",), discover=False).result
+    assert res["verdict"] in ("explained", "unexplained")
+    c = _consistency(res, "k_x")
+    assert not c["consistent"] and c["p"] < 1e-3, c
+    by_name = {e["recording"]: e["value"] for e in c["estimates"]}
+    # x_m = x (1 + c (x/S)^2): the effective gain of a 50 % stroke sine exceeds a 10 % one's
+    assert by_name["r1"] > by_name["r0"]
+    left = [s for s in res["remaining"] if s["kind"] == "parameter consistency"]
+    assert left and "k_x" in left[0]["signature"], res["remaining"]
+    whole_story = res["verdict"] == "explained" and not res["remaining"]
+    assert not whole_story
+
+
+def test_a_constant_gain_is_one_value_across_the_recordings(tmp_path):
+    res = diagnose(K.write_set(tmp_path / "gain", post=K.x_sensor(gain=1.03), seed=12), quick=True,
+                   progress=False, only=("sensor_gain[x]",), discover=False).result
+    assert res["verdict"] == "explained" and "sensor_gain" in _claims(res)
+    c = _consistency(res, "k_x")
+    assert c["consistent"] and c["dof"] >= 3, c
+    for e in c["estimates"]:          # every recording's own value within its interval of the truth
+        assert abs(np.log(e["value"] / 1.03)) < e["half_width_z"], c
+    assert not [s for s in res["remaining"] if s["kind"] == "parameter consistency"]

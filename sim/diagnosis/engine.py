@@ -42,7 +42,7 @@ from ..progress import Progress
 from ..recording import effects_of, read_recording_set
 from .describe import describe
 from .discriminate import candidate_plan, discriminate
-from .fit import Context, evaluate_values, fit, step_error
+from .fit import Context, consistency, evaluate_values, fit, step_error
 from .hypotheses import vocabulary
 from .localize import block_features, high_band_located, located
 from .noise import MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE, Z_SIGNIFICANT
@@ -52,7 +52,7 @@ from .result import Diagnosis, Explanation, FitFigures, RecordingSummary, Reject
 from .select import EQUIVALENT_SHARE, MAX_EFFECTS, MIN_SHARE, PENALTY_PER_PARAMETER, Splits, run_stage, split
 from .signatures import MIN_SHARE as SIGNATURE_MIN_SHARE
 from .signatures import signatures
-from .structure import STRUCTURE_Z, model_structure
+from .structure import STRUCTURE_Z, Structure, model_structure
 
 __all__ = ["PARTIAL_SHARE", "Outcome", "NominalReplay", "diagnose", "mismatch_findings", "replay_nominal",
            "three_splits"]
@@ -345,37 +345,47 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
         before_all, before_judge = stage_all, best.heldout_eval
         before_features = block_features(targets, stage_all, stage_preds, indices=compared, params=params)
     timing["stages_s"] = stage_log
-    final_fit = None
-    if chosen:
+    final_fit, not_backed = None, []
+    while chosen:
         # the chosen combination refitted on the fit and selection splits together (the values
         # and intervals reported); the test split still takes no part
         last = chosen[-1][0]
         ctx.progress = bar.phase("refitting the chosen model on fit + selection", 1, "fit")
-        both = sorted(fit_idx + sel_idx)
-        step_err = step_error(ctx, last.fit.spec, indices=both, dt=dt)
-        try:
-            final_fit = fit(ctx, nominal, list(last.fit.hypotheses), [list(last.fit.values)], indices=both, dt=dt,
-                            max_nfev=10 if quick else 15, model_form=step_err)
-            worst = max(step_err.values(), default=0.0)
-            if worst > MODEL_FORM_FLOOR:
-                final_fit.notes.append(
-                    f"the replay's own step error at the fitted values reaches {100 * worst:.2f} % of the signal "
-                    f"(measured: {1e6 * dt:g} us against {0.5e6 * dt:g} us), above the certified "
-                    f"{100 * MODEL_FORM_FLOOR:.1f} %: the intervals allow for it")
-        except FloatingPointError:
-            final_fit = None
+        final_fit, step_err = _final_refit(ctx, nominal, last, sorted(fit_idx + sel_idx), dt, quick)
         ctx.progress.update(1)
         ctx.progress = None
-        if final_fit is not None:
-            final = final_fit.spec
-            final_preds = replayer.predict([final], compared, dt)[0]
-            if any(p is None for p in final_preds):
-                final_fit = None
-                final, final_preds = last.fit.spec, chosen[-1][1]["after_preds"]
-            else:
-                final_eval = evaluate(targets, final_preds, compared)
-                final_structure = model_structure(targets, final_eval, final_preds, compared)
-                chosen[-1][1]["after_all"] = final_eval
+        null = _null_inside(final_fit, last.new) if final_fit is not None else None
+        if null is None:
+            break
+        # accepted by the selection rule, but the data do not tell its value from no effect
+        # once noise, roughness and the model-form allowance are counted: not claimed
+        not_backed.append(Rejected(last.new.key, last.new.kind, last.new.name,
+                                   f"passed the selection rule, but its 95 % interval {null} includes no effect "
+                                   f"(noise, fit roughness and the model-form allowance counted): not claimed",
+                                   chosen[-1][1]["stage"] + 1,
+                                   {h.knob.name: v for h, v in zip(final_fit.hypotheses, final_fit.values)}))
+        chosen.pop()
+        final_fit = None
+        if chosen:
+            info = chosen[-1][1]
+            final, final_preds, final_eval = chosen[-1][0].fit.spec, info["after_preds"], info["after_all"]
+            final_structure = model_structure(targets, final_eval, final_preds, compared)
+        else:
+            final, final_preds, final_eval, final_structure = nominal, preds, ev_nom, structure_nom
+    if final_fit is not None:
+        final = final_fit.spec
+        final_preds = replayer.predict([final], compared, dt)[0]
+        if any(p is None for p in final_preds):
+            final_fit = None
+            final, final_preds = chosen[-1][0].fit.spec, chosen[-1][1]["after_preds"]
+        else:
+            final_eval = evaluate(targets, final_preds, compared)
+            final_structure = model_structure(targets, final_eval, final_preds, compared)
+            chosen[-1][1]["after_all"] = final_eval
+            cons = consistency(ctx, final_fit, indices=compared, dt=dt, model_form=step_err)
+            diag.consistency = [_consistency_json(c, recs, infos) for c in cons]
+            final_structure = final_structure + [_consistency_structure(c, recs, infos) for c in cons
+                                                 if not c.consistent]
     outcome.final, outcome.final_preds, outcome.final_eval = final, final_preds, final_eval
     diag.command_timing = _command_timing(recs, replayer, ambiguous, all_idx)
     outcome.candidates = candidates
@@ -385,6 +395,13 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
     test_after = final_eval.subset(test_idx) if test_idx else None
     _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, structure_nom, targets,
              test_before, test_after, held_idx, test_idx, final_fit, bool(sel_idx))
+    if not_backed:
+        gone = {(r.hypothesis, r.stage) for r in not_backed}
+        diag.rejected = not_backed + [r for r in diag.rejected if (r.hypothesis, r.stage) not in gone]
+        for t in diag.hypotheses:
+            if t["accepted"] and any(t["hypothesis"].endswith(r.hypothesis) and t["stage"] == r.stage
+                                     for r in not_backed):
+                t["why"] += "; not claimed: its interval includes no effect"
     diag.scores = {"nominal_fit": rounded(nom_fit.score), "nominal_selection": rounded(nom_judge.score)}
     if test_before is not None:
         diag.scores["nominal_test"] = rounded(test_before.score)
@@ -429,6 +446,44 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
     bar.close()
     return _finish(diag, clock, timing, replayer, quick, recs, infos, targets, nominal, compared, outcome,
                    splits=(fit_idx, sel_idx, test_idx))
+
+
+def _final_refit(ctx, nominal, last, both, dt, quick):
+    """The chosen combination refitted on `both` (fit + selection) with intervals, and the
+    replay's step error there; (None, errors) when the refit fails to simulate."""
+    step_err = step_error(ctx, last.fit.spec, indices=both, dt=dt)
+    try:
+        final_fit = fit(ctx, nominal, list(last.fit.hypotheses), [list(last.fit.values)], indices=both, dt=dt,
+                        max_nfev=10 if quick else 15, model_form=step_err)
+    except FloatingPointError:
+        return None, step_err
+    worst = max(step_err.values(), default=0.0)
+    if worst > MODEL_FORM_FLOOR:
+        final_fit.notes.append(
+            f"the replay's own step error at the fitted values reaches {100 * worst:.2f} % of the signal "
+            f"(measured: {1e6 * dt:g} us against {0.5e6 * dt:g} us), above the certified "
+            f"{100 * MODEL_FORM_FLOOR:.1f} %: the intervals allow for it")
+    return final_fit, step_err
+
+
+def _null_inside(final_fit, hyp) -> str | None:
+    """The interval of `hyp`'s knob in words when it holds the knob's no-effect value (0 for a
+    signed or delay knob, the nominal value for a recalibration or a gain), else None."""
+    knob = hyp.knob
+    if knob.nominal is not None:
+        null = knob.nominal
+    elif not knob.log and knob.lo <= 0.0 <= knob.hi:
+        null = 0.0
+    else:
+        return None
+    j = next((k for k, h in enumerate(final_fit.hypotheses) if h.key == hyp.key), None)
+    if j is None or j >= len(final_fit.interval95):
+        return None
+    lo, hi = final_fit.interval95[j]
+    if not (lo <= null <= hi):
+        return None
+    u = f" {knob.unit}" if knob.unit else ""
+    return f"{lo:.4g} .. {hi:.4g}{u} of {knob.name}"
 
 
 def _vocabulary_parameters(chosen) -> int:
@@ -685,6 +740,34 @@ def _evidence(before_all, after_all, targets, features):
 
 def _combined(ev) -> float | None:
     return ev.combined_nrmse() if ev is not None and ev.blocks else None
+
+
+def _consistency_json(c, recs, infos) -> dict:
+    return {"parameter": c.knob.name, "unit": c.knob.unit, "q": rounded(c.q), "dof": c.dof, "p": rounded(c.p),
+            "consistent": c.consistent,
+            "estimates": [{"recording": recs[i].name, "label": infos[i].label, "value": rounded(v),
+                           "half_width_z": rounded(h)} for i, v, h in c.estimates]}
+
+
+def _consistency_structure(c, recs, infos) -> Structure:
+    """A `remaining` entry: the recordings disagree on a fitted value (fit.consistency)."""
+    from scipy.stats import norm
+
+    est = sorted(c.estimates, key=lambda e: e[1])
+    lo, hi = est[0], est[-1]
+    u = f" {c.knob.unit}" if c.knob.unit else ""
+    words = (f"the fitted {c.knob.name} is not one value across the recordings: {lo[1]:.4g}{u} on "
+             f"{infos[lo[0]].label} ({recs[lo[0]].name}) to {hi[1]:.4g}{u} on {infos[hi[0]].label} "
+             f"({recs[hi[0]].name}); heterogeneity chi-square {c.q:.3g} on {c.dof} degrees of freedom "
+             f"(p = {c.p:.2g}) beyond noise, model-form allowance and the fit's roughness: the named term stands "
+             f"in for one that depends on amplitude, speed or band differently")
+    z = float(norm.isf(max(c.p, 1e-300))) if c.p > 0 else 38.0
+    spread = (hi[1] / lo[1] - 1.0) if c.knob.log and lo[1] > 0 else abs(hi[1] - lo[1])
+    return Structure("theta+x", "parameter consistency", tuple(recs[i].name for i, _, _ in c.estimates),
+                     tuple(infos[i].label for i, _, _ in c.estimates), (math.nan, math.nan), words,
+                     float(spread), 0.0, min(z, 38.0),
+                     tuple({"recording": recs[i].name, "value": rounded(v), "half_width_z": rounded(h)}
+                           for i, v, h in c.estimates))
 
 
 def _cannot_produce(structure, keys) -> str:

@@ -46,7 +46,8 @@ from scipy.optimize import least_squares
 
 from .residuals import Evaluation, evaluate
 
-__all__ = ["Context", "FitResult", "build_spec", "evaluate_values", "fit", "step_error"]
+__all__ = ["CONSISTENCY_P", "Consistency", "Context", "FitResult", "build_spec", "consistency", "evaluate_values", "fit",
+           "step_error"]
 
 _BAD_RESIDUAL = 1e3
 _PROFILE_ROUNDS = 5
@@ -398,3 +399,120 @@ def _profile_jitter(ctx, result, knobs, z, sd, lo, hi, indices, dt, ssr0) -> tup
 
 def _fmt(v: float) -> str:
     return f"{v:.4g}" if math.isfinite(v) else ("inf" if v > 0 else "-inf")
+
+
+# ------------------------------------------------------------ consistency ----
+CONSISTENCY_P = 1e-3        # below this, the recordings disagree on a fitted value
+
+
+@dataclass
+class Consistency:
+    """Do the recordings agree on a fitted value? One entry per knob of a fit.
+
+    `estimates`: (recording index, value, 95 % half-width in z) per recording that
+    carries information on the knob; `q` the heterogeneity statistic on `dof` degrees
+    of freedom, `p` its chi-square tail probability."""
+
+    knob: object
+    estimates: list
+    q: float
+    dof: int
+    p: float
+
+    @property
+    def consistent(self) -> bool:
+        return self.dof < 1 or self.p >= CONSISTENCY_P
+
+
+def consistency(ctx: Context, result: FitResult, *, indices, dt, model_form: dict | None = None) -> list:
+    """Per-recording estimates of a fit's values and a test that they agree.
+
+    A named effect that is the whole story has one value for every recording. A term
+    it stands in for (a quadratic drag fitted as a viscous one, a second effect
+    absorbed into the first) makes the value depend on the recording's amplitude,
+    speed or band. Each recording i alone gives, from the fit's optimum z, the
+    Gauss-Newton estimate z_i = z - (J_i^T J_i)^-1 J_i^T r_i, with the sandwich
+    covariance of fit.py's intervals on its own blocks, the model-form allowance on
+    its own blocks and the fit's profile roughness added in quadrature (variance s_i^2
+    per knob, marginal). The recordings agree when the heterogeneity statistic
+
+        Q = sum_i (z_i - zbar)^2 / s_i^2,   zbar = sum_i z_i / s_i^2 / sum_i 1 / s_i^2,
+
+    is not in the upper CONSISTENCY_P tail of chi-square with (n - 1) degrees of
+    freedom (Cochran's Q; n the recordings that carry information). Returns [] when
+    the rollouts fail or fewer than two recordings are informative."""
+    from scipy.stats import chi2
+
+    from .noise import MODEL_FORM_FLOOR
+
+    indices = list(indices)
+    hyps = list(result.hypotheses)
+    knobs = [h.knob for h in hyps]
+    lo = np.array([k.z_bounds[0] for k in knobs])
+    hi = np.array([k.z_bounds[1] for k in knobs])
+    z = np.array([k.to_z(v) for k, v in zip(knobs, result.values)])
+    zs = [z]
+    steps = []
+    for j, k in enumerate(knobs):
+        h = k.fd_step(z[j])
+        if z[j] + h > hi[j]:
+            h = -h
+        zz = z.copy()
+        zz[j] += h
+        zs.append(zz)
+        steps.append(h)
+    evs = evaluate_values(ctx, result.spec_base, hyps, [[k.from_z(float(v)) for k, v in zip(knobs, zz)]
+                                                        for zz in zs], indices=indices, dt=dt)
+    if any(ev.failed for ev in evs):
+        return []
+    r = evs[0].vector(ctx.targets)
+    J = np.column_stack([(ev.vector(ctx.targets) - r) / h for ev, h in zip(evs[1:], steps)])
+    measured = model_form or {}
+    rows: dict = {}
+    allowance: dict = {}
+    for key, sl in evs[0].block_slices(ctx.targets):
+        i = key[1] if key[0] == "hf" else key[0]
+        rows.setdefault(i, []).append(sl)
+    for (i, sig), b in evs[0].blocks.items():
+        w = ctx.targets[i].white[sig]
+        e = max(MODEL_FORM_FLOOR, measured.get((i, sig), 0.0))
+        allowance[i] = allowance.get(i, 0.0) + (e**2) * w.signal_ms * b.weight**2
+    rough = np.array(result.profile_jitter_z or [0.0] * len(knobs), dtype=float) / 1.96
+    per_knob = [[] for _ in knobs]
+    for i, sls in rows.items():
+        Ji = np.concatenate([J[sl] for sl in sls])
+        ri = np.concatenate([r[sl] for sl in sls])
+        JtJ = Ji.T @ Ji
+        if len(ri) < 8 or not np.all(np.isfinite(JtJ)) or np.linalg.matrix_rank(JtJ) < len(knobs):
+            continue
+        bread = np.linalg.pinv(JtJ, rcond=1e-12)
+        dz = -bread @ (Ji.T @ ri)
+        meat = np.zeros_like(JtJ)
+        for sl in sls:
+            rb, Jb = r[sl], J[sl]
+            if len(rb):
+                meat += _autocorr_time(rb) * float(np.mean(rb**2)) * (Jb.T @ Jb)
+        cov = bread @ meat @ bread
+        norms = np.sqrt(np.sum(Ji**2, axis=0))
+        mf = np.where(norms > 0, math.sqrt(allowance.get(i, 0.0)) / np.maximum(norms, 1e-300), np.inf)
+        for j in range(len(knobs)):
+            var = float(cov[j, j]) + float(mf[j]) ** 2 + float(rough[j]) ** 2
+            if not math.isfinite(var) or var <= 0:
+                continue
+            half = 1.96 * math.sqrt(var)
+            if (knobs[j].log and half > 1.0) or (not knobs[j].log and half > 0.25 * (hi[j] - lo[j])):
+                continue            # this recording says little about the knob
+            per_knob[j].append((i, float(z[j] + dz[j]), half))
+    out = []
+    for j, k in enumerate(knobs):
+        est = per_knob[j]
+        if len(est) < 2:
+            out.append(Consistency(k, est, 0.0, 0, 1.0))
+            continue
+        zi = np.array([e[1] for e in est])
+        wi = 1.0 / (np.array([e[2] for e in est]) / 1.96) ** 2
+        zbar = float(np.sum(wi * zi) / np.sum(wi))
+        q = float(np.sum(wi * (zi - zbar) ** 2))
+        dof = len(est) - 1
+        out.append(Consistency(k, [(i, k.from_z(v), h) for i, v, h in est], q, dof, float(chi2.sf(q, dof))))
+    return out

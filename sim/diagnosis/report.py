@@ -499,6 +499,9 @@ def _hypothesis_lines(res):
     if res.get("remaining"):
         L.append("### Remaining structure (not explained)\n")
         for s in res["remaining"]:
+            if s["kind"] == "parameter consistency":    # a spread of fitted values, not a residual's size
+                L.append(f"- {s['signature']} (z = {_fmt(s['z'])})")
+                continue
             L.append(f"- {s['signature']} — {pct(s['size_nrmse'])} of the signal RMS against noise "
                      f"{pct(s['noise_nrmse'])} (z = {_fmt(s['z'])}); recordings {', '.join(s['recordings'])}")
         L.append("")

@@ -216,6 +216,7 @@ class Diagnosis:
     discriminating_experiment: list = field(default_factory=list)
     suggestion: dict | None = None
     discovery: dict | None = None                              # the discovery stage (docs/physics.md 12.6)
+    consistency: list = field(default_factory=list)            # per fitted value: do the recordings agree?
     limitations: list = field(default_factory=list)
     timing: dict = field(default_factory=dict)
 
@@ -258,6 +259,8 @@ class Diagnosis:
             out["suggestion"] = self.suggestion
         if self.discovery is not None:
             out["discovery"] = self.discovery
+        if self.consistency:
+            out["consistency"] = self.consistency
         out.update({"limitations": list(self.limitations), "hypotheses": self.hypotheses, "scores": self.scores,
                     "noise": self.noise, "thresholds": self.thresholds,
                     "nominal": self.nominal, "recordings": [r.to_json() for r in self.recordings],

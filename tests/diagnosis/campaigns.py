@@ -103,6 +103,17 @@ def first_order_lowpass(corner_hz):
     return post
 
 
+def x_sensor(gain=1.0, cubic=0.0):
+    """post: the x sensor with a gain and a cubic term, x_m = gain x (1 + cubic (x / S_x)^2), S_x
+    the x full scale; a cubic term makes the sensor's effective gain grow with the stroke,
+    which no constant gain of the vocabulary reproduces on recordings of different amplitudes."""
+    s_x = C.full_scale(PAPER)["x"]
+
+    def post(sig, t, y):
+        return y if sig != "x" else gain * y * (1.0 + cubic * (y / s_x) ** 2)
+    return post
+
+
 def play(half_width):
     """post: theta through a dead band (backlash, play operator) of half-width b."""
     def post(sig, t, y, b=half_width):
