@@ -42,7 +42,7 @@ from ..progress import Progress
 from ..recording import effects_of, read_recording_set
 from .describe import describe
 from .discriminate import candidate_plan, discriminate
-from .fit import Context, consistency, evaluate_values, fit, step_error
+from .fit import Context, build_spec, consistency, evaluate_values, fit, step_error
 from .hypotheses import vocabulary
 from .localize import block_features, high_band_located, located
 from .noise import MODEL_FORM_FLOOR, RECORDING_TOLERANCE, SET_TOLERANCE, Z_SIGNIFICANT
@@ -354,14 +354,27 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
         final_fit, step_err = _final_refit(ctx, nominal, last, sorted(fit_idx + sel_idx), dt, quick)
         ctx.progress.update(1)
         ctx.progress = None
-        null = _null_inside(final_fit, last.new) if final_fit is not None else None
-        if null is None:
+        why = None
+        if final_fit is not None:
+            null = _null_inside(final_fit, last.new)
+            if null is not None:
+                # accepted by the selection rule, but the data do not tell its value from no
+                # effect once noise, roughness and the model-form allowance are counted
+                why = (f"passed the selection rule, but its 95 % interval {null} includes no effect (noise, fit "
+                       f"roughness and the model-form allowance counted): not claimed")
+            else:
+                pooled, single, where = _effect_size(ctx, nominal, final_fit, last.new, compared, dt)
+                if pooled < SET_TOLERANCE and single < RECORDING_TOLERANCE:
+                    # significant, but smaller than any difference the diagnosis would call a
+                    # mismatch: two implementations each within the certified accuracy, or the
+                    # rig's measurement chain (model-form error, not physics), can differ as much
+                    why = (f"passed the selection rule, but it changes the set by {100 * pooled:.2f} % NRMSE "
+                           f"(at most {100 * single:.2f} % on one recording, {where}), less than a mismatch "
+                           f"({100 * SET_TOLERANCE:.2f} % over the set, {100 * RECORDING_TOLERANCE:.0f} % on one "
+                           f"recording): model-form error can do as much; not claimed")
+        if why is None:
             break
-        # accepted by the selection rule, but the data do not tell its value from no effect
-        # once noise, roughness and the model-form allowance are counted: not claimed
-        not_backed.append(Rejected(last.new.key, last.new.kind, last.new.name,
-                                   f"passed the selection rule, but its 95 % interval {null} includes no effect "
-                                   f"(noise, fit roughness and the model-form allowance counted): not claimed",
+        not_backed.append(Rejected(last.new.key, last.new.kind, last.new.name, why,
                                    chosen[-1][1]["stage"] + 1,
                                    {h.knob.name: v for h, v in zip(final_fit.hypotheses, final_fit.values)}))
         chosen.pop()
@@ -396,6 +409,10 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
     _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, structure_nom, targets,
              test_before, test_after, held_idx, test_idx, final_fit, bool(sel_idx))
     if not_backed:
+        if not chosen:
+            diag.verdict_note = ("no hypothesis of the vocabulary (nor two together) passes the selection rule and "
+                                 "is backed by its interval and its size (see rejected); the structure left in the "
+                                 "residual is listed in `remaining`")
         gone = {(r.hypothesis, r.stage) for r in not_backed}
         diag.rejected = not_backed + [r for r in diag.rejected if (r.hypothesis, r.stage) not in gone]
         for t in diag.hypotheses:
@@ -464,6 +481,35 @@ def _final_refit(ctx, nominal, last, both, dt, quick):
             f"(measured: {1e6 * dt:g} us against {0.5e6 * dt:g} us), above the certified "
             f"{100 * MODEL_FORM_FLOOR:.1f} %: the intervals allow for it")
     return final_fit, step_err
+
+
+def _effect_size(ctx, nominal, final_fit, hyp, indices, dt) -> tuple[float, float, str]:
+    """How much `hyp` (with its companions) changes the compared recordings at the fitted
+    values: the difference between the final model's prediction with and without it,
+    band-limited as every comparison is (above the band honest implementations differ in
+    PWM ripple) and its mean removed (the offset is a nuisance), as an NRMSE: pooled over
+    the set per signal (the largest signal's), and the largest single recording's; and
+    where that one is."""
+    own = {hyp.key} | {c.key for c in hyp.companions}
+    keep = [(h, v) for h, v in zip(final_fit.hypotheses, final_fit.values) if h.key not in own]
+    without = build_spec(nominal, [h for h, _ in keep], [v for _, v in keep])
+    a, b = ctx.replayer.predict([final_fit.spec, without], list(indices), dt)
+    best, where, num, den = 0.0, "", {}, {}
+    for i, pa, pb in zip(indices, a, b):
+        if pa is None or pb is None:
+            return math.inf, math.inf, "a replay failed"
+        tg = ctx.targets[i]
+        for sig in tg.signals:
+            d = tg.band.apply(tg.to_grid(np.interp(tg.t, pa.t, getattr(pa, sig))
+                                         - np.interp(tg.t, pb.t, getattr(pb, sig))))
+            ms = float(np.mean((d - np.mean(d)) ** 2))
+            num[sig] = num.get(sig, 0.0) + ms * len(d)
+            den[sig] = den.get(sig, 0.0) + tg.rms[sig] ** 2 * len(d)
+            size = math.sqrt(ms) / tg.rms[sig] if tg.rms[sig] > 0 else 0.0
+            if size > best:
+                best, where = size, f"{sig} on {tg.info.label}"
+    pooled = max((math.sqrt(num[s] / den[s]) for s in num if den[s] > 0), default=0.0)
+    return pooled, best, where
 
 
 def _null_inside(final_fit, hyp) -> str | None:
@@ -789,8 +835,13 @@ def _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, s
     alt_keys = {a.new.key for _, info in chosen for a in info["alternatives"]}
     rejected = []
     for stage, screened, judged in candidates:
-        on_top = "" if stage == 0 else " (as a further effect, on top of " + \
-            " + ".join(h.key for h in chosen[stage - 1][0].fit.hypotheses) + ")"
+        if stage == 0:
+            on_top = ""
+        else:       # the stage before, as it was when this stage ran (it may since have been withdrawn)
+            own = {c.new.key for c in judged[:1]} | {k.key for c in judged[:1] for k in c.new.companions}
+            prior = [h.key for h in judged[0].fit.hypotheses if h.key not in own] if judged else \
+                ([h.key for h in chosen[stage - 1][0].fit.hypotheses] if stage - 1 < len(chosen) else [])
+            on_top = " (as a further effect, on top of " + " + ".join(prior) + ")" if prior else ""
         judged_keys = set()
         for c in judged:
             new = c.new

@@ -77,6 +77,8 @@ _FILTER_ORDER = 4
 _SMOOTH_DECADE = 1.0 / 6.0
 _MIN_BAND_BINS = 6
 _GRID_POINTS = 4096
+LOW_SLOPE_NODES = 3            # the lowest densities whose slope continues the spectrum below them,
+LOW_SLOPE_SPAN = 3.0           # ... among those within a factor 3 (half a decade) of the lowest
 
 
 @dataclass(frozen=True)
@@ -181,11 +183,38 @@ class NoiseSpectrum:
         k = int(np.argmin(np.abs(np.log(np.maximum(self.freqs, 1e-9)) - math.log(max(f, 1e-9)))))
         return float(self.band_dof[k])
 
+    @functools.cached_property
+    def low_slope(self) -> float:
+        """The log-log slope -d ln S / d ln f of the lowest LOW_SLOPE_NODES densities within
+        LOW_SLOPE_SPAN of the lowest (a local slope; 0 when fewer than two), in [0, 2]: how the spectrum continues below its lowest node (0: flat; 1: 1/f; 2: a
+        random walk, the reddest a sensor's drift is taken to be)."""
+        near = self.freqs <= LOW_SLOPE_SPAN * float(self.freqs[0])
+        k = min(LOW_SLOPE_NODES, int(np.count_nonzero(near)))
+        if k < 2 or float(self.freqs[0]) <= 1e-3:
+            return 0.0
+        lf = np.log(np.maximum(self.freqs[:k], 1e-9))
+        ld = np.log(np.maximum(self.density[:k], 1e-300))
+        if np.ptp(lf) <= 0:
+            return 0.0
+        return float(np.clip(-np.polyfit(lf, ld, 1)[0], 0.0, 2.0))
+
     def at(self, f) -> np.ndarray:
+        """S(f): log-log interpolation between the nodes; above the highest node flat; below
+        the lowest node f0 (the centre of the lowest smoothing band), down to the lowest
+        frequency the estimate resolves (resolved_hz, the segments' 1/T), the spectrum
+        continues along its measured low-end slope (low_slope), then flat. Within that
+        band the periodogram saw the noise, but the band's median sits at f0: a coloured
+        spectrum read flat there would understate the noise of slow misfits (plateau
+        levels, the lowest octave), and a control would be told of structure that is noise."""
         f = np.asarray(f, dtype=float)
         lf = np.log(np.maximum(self.freqs, 1e-9))
         ld = np.log(np.maximum(self.density, 1e-300))
         out = np.exp(np.interp(np.log(np.maximum(f, 1e-9)), lf, ld))
+        slope = self.low_slope
+        if slope > 0 and 0.0 < self.resolved_hz < float(self.freqs[0]):
+            f0 = float(self.freqs[0])
+            fb = np.clip(f, self.resolved_hz, f0)
+            out = np.where(f < f0, float(self.density[0]) * (fb / f0) ** (-slope), out)
         power, tau = self.replay
         if power > 0:
             out = out + power * 4.0 * tau / (1.0 + (2 * np.pi * f * tau) ** 2)

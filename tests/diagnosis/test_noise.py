@@ -143,3 +143,37 @@ def test_valve_rig_x_noise_includes_the_imposed_thetas_sensor_noise():
     for f in (1.0, 30.0, 187.0, 1000.0, 5000.0):
         want = 2 * 1e-6**2 / fs + gain**2 * 2 * 2e-4**2 / fs / (1 + (2 * math.pi * f * tau) ** 2)
         assert float(total.at(f)) == pytest.approx(want, rel=0.02)
+
+
+def _ou(n, f_c, sigma, white, rng):
+    a = math.exp(-2 * math.pi * f_c / FS)
+    x = np.empty(n)
+    x[0] = rng.normal(0, sigma)
+    kick = rng.normal(0, sigma * math.sqrt(1 - a * a), n)
+    for k in range(1, n):
+        x[k] = a * x[k - 1] + kick[k]
+    return x + rng.normal(0, white, n)
+
+
+def test_a_red_spectrum_continues_along_its_slope_below_its_lowest_node():
+    """Drift-like noise (Ornstein-Uhlenbeck with a 0.1 Hz corner: S ~ 1/f^2 in the band)
+    plus white noise. A recording's short rests are completed below their resolution from
+    the set's longer ones (extend_low); between the lowest frequency those resolve (1/T)
+    and the lowest node the estimate follows the measured slope: within a factor 1.6 of the
+    true density on average, where read flat it would be several times too low."""
+    f_c, sigma, white = 0.1, 1.0, 2e-3
+    true = lambda f: (2 * sigma**2 / (math.pi * f_c)) / (1 + (f / f_c) ** 2) + 2 * white**2 / FS  # noqa: E731
+    logs, flat = [], []
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        own = spectrum_from_segments([s - s.mean() for s in _ou(1200, f_c, sigma, white, rng).reshape(4, -1)],
+                                     FS, "rest", cutoff_hz=1000.0)
+        donor = spectrum_from_segments([s - s.mean() for s in _ou(6000, f_c, sigma, white, rng).reshape(3, -1)],
+                                       FS, "rest", cutoff_hz=1000.0)
+        spec = extend_low(own, [donor])
+        f = spec.resolved_hz
+        assert f < float(spec.freqs[0]) and spec.low_slope > 1.0
+        logs.append(math.log(float(spec.at(f)) / true(f)))
+        flat.append(math.log(float(spec.density[0]) / true(f)))
+    assert abs(np.mean(logs)) < math.log(1.6), np.exp(np.mean(logs))
+    assert np.mean(flat) < math.log(1 / 3.0), np.exp(np.mean(flat))   # what reading it flat would say
