@@ -371,3 +371,19 @@ def test_a_constant_gain_is_one_value_across_the_recordings(tmp_path):
     for e in c["estimates"]:          # every recording's own value within its interval of the truth
         assert abs(np.log(e["value"] / 1.03)) < e["half_width_z"], c
     assert not [s for s in res["remaining"] if s["kind"] == "parameter consistency"]
+
+
+# ------------------------------------------------------------------ a claim must be larger than a mismatch
+def test_a_delay_smaller_than_a_mismatch_is_not_claimed_and_a_larger_one_is(tmp_path):
+    """A sensor delay of 2 us (a rig's anti-alias filter: model-form error) is not claimed;
+    one of 60 us is a real sensor delay, named with its interval. (What withdraws a claim
+    the selection rule let through is tests/diagnosis/test_claims.py's.)"""
+    small = diagnose(K.write_set(tmp_path / "small", post=K.x_delay(2e-6), seed=21), quick=True,
+                     progress=False, only=("sensor_delay[x]",), discover=False).result
+    assert "sensor_delay" not in _claims(small)
+    large = diagnose(K.write_set(tmp_path / "large", post=K.x_delay(60e-6), seed=22), quick=True,
+                     progress=False, only=("sensor_delay[x]",), discover=False).result
+    assert large["verdict"] == "explained" and "sensor_delay" in _claims(large)
+    e = next(e for e in large["explanation"] if e["effect"] == "sensor_delay")
+    lo, hi = e["interval95"]["tau_x"]
+    assert lo <= 60e-6 <= hi

@@ -114,6 +114,13 @@ def x_sensor(gain=1.0, cubic=0.0):
     return post
 
 
+def x_delay(tau):
+    """post: the x sensor reports x(t - tau) (read from the finely sampled truth)."""
+    def post(sig, t, y):
+        return y if sig != "x" else np.interp(t - tau, t, y, left=y[0])
+    return post
+
+
 def play(half_width):
     """post: theta through a dead band (backlash, play operator) of half-width b."""
     def post(sig, t, y, b=half_width):

@@ -1,13 +1,19 @@
 """What the diagnosis claims once a hypothesis has passed the selection rule
 (sim/diagnosis/engine.py): an effect whose 95 % interval holds its no-effect value
-is not claimed; a recalibration whose interval holds the nominal value neither."""
+is not claimed; a recalibration whose interval holds the nominal value neither; nor
+an effect that changes the set by less than a mismatch (its size against the
+closed form of a delayed sine)."""
+import math
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
-from valve2d import PAPER
-from valve2d.sim.diagnosis.engine import _null_inside
+from valve2d import PAPER, Effect
+from valve2d.sim.diagnosis.engine import _effect_size, _null_inside
 from valve2d.sim.diagnosis.hypotheses import vocabulary
+from valve2d.sim.diagnosis.noise import band_limit
+from valve2d.sim.diagnosis.replay import Spec
 
 HYPS = {h.key: h for h in vocabulary(PAPER)}
 
@@ -40,3 +46,40 @@ def test_only_the_hypothesis_asked_about_is_read():
     fit = SimpleNamespace(hypotheses=(a, b), interval95=((0.66, 0.68), (-1e-7, 1e-5)))
     assert _null_inside(fit, a) is None
     assert _null_inside(fit, b) is not None
+
+
+class _DelayReplayer:
+    """Predicts x = A sin(2 pi f (t - tau)) for a spec carrying sensor_delay[x], tau = 0 otherwise."""
+
+    def __init__(self, f, amp):
+        self.f, self.amp = f, amp
+
+    def predict(self, specs, indices, dt):
+        out = []
+        t = np.arange(0.0, 0.2, 1e-5)
+        for spec in specs:
+            tau = next((e.params["tau_x"] for e in spec.all_effects() if e.name == "sensor_delay"), 0.0)
+            x = self.amp * np.sin(2 * math.pi * self.f * (t - tau))
+            out.append([SimpleNamespace(t=t, x=x, theta=np.zeros_like(t)) for _ in indices])
+        return out
+
+
+def _target(fs, f, amp):
+    t = np.arange(0.0, 0.2, 1.0 / fs)
+    return SimpleNamespace(t=t, signals=("x",), rms={"x": amp / math.sqrt(2)}, band=band_limit(fs, PAPER.T),
+                           to_grid=lambda v: v, info=SimpleNamespace(label=f"sine {f:g} Hz"))
+
+
+@pytest.mark.parametrize("f, tau", [(200.0, 3e-6), (250.0, 2e-5)])
+def test_effect_size_of_a_delay_is_the_closed_form(f, tau):
+    """x(t) - x(t - tau) for a sine of amplitude A is 2 A sin(pi f tau) cos(...): its RMS over the
+    signal's RMS is 2 sin(pi f tau); the same on every recording, so pooled and single agree."""
+    hyp = HYPS["sensor_delay[x]"]
+    ctx = SimpleNamespace(replayer=_DelayReplayer(f, 1e-4), targets=[_target(10000.0, f, 1e-4)] * 3)
+    spec = Spec(PAPER).with_effect(Effect("sensor_delay", {"tau_x": tau}))
+    fit = SimpleNamespace(hypotheses=(hyp,), values=(tau,), spec=spec)
+    pooled, single, where = _effect_size(ctx, Spec(PAPER), fit, hyp, [0, 1, 2], 5e-5)
+    expected = 2 * math.sin(math.pi * f * tau)
+    assert pooled == pytest.approx(expected, rel=0.03)
+    assert single == pytest.approx(expected, rel=0.03)
+    assert f"{f:g} Hz" in where
