@@ -14,6 +14,8 @@ import math
 import os
 import sys
 import threading
+import weakref
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import mujoco
@@ -120,8 +122,100 @@ def _controls(run: Run, setup, n_steps: int, h: float, out: np.ndarray | None = 
     return ctrl, schedule
 
 
-def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -> list[SimulationResult]:
-    """Simulate many runs, batched on MuJoCo's rollout thread pool."""
+@dataclass
+class _Drive:
+    """One run's controller schedule and plugin inputs (`_controls`), and the command-side
+    outputs of its result (u, theta_m, theta_c on the output grid), computed once."""
+
+    command: object               # kept alive: its id is part of the key
+    inputs: np.ndarray            # the used columns of `_controls`' array
+    schedule: object
+    outputs: dict = field(default_factory=dict)
+
+    @property
+    def nbytes(self) -> int:
+        return self.inputs.nbytes + sum(v.nbytes for v in self.outputs.values())
+
+
+class Stepping:
+    """What a caller that simulates the same commands many times can keep between
+    `simulate_batch` calls (the diagnosis's Replayer: every hypothesis replays the same
+    recorded commands): the controller schedules and drive inputs of its runs (the
+    controller is open loop, so they depend only on the command, its timing and the
+    controller's and drive's parameters, never on the rest of the valve), and one
+    MuJoCo rollout thread pool. Bounded (least recently used entries go first); the pool
+    is closed with `close()` or when the object is collected.
+
+    A drive entry is keyed by the command object's identity (the entry holds the object, so
+    its id cannot be reused while the entry lives), the experiment, controller mode,
+    duration, rest command, step count, timestep, and every parameter `_controls` reads:
+    T, theta_v, dtheta, N_0, Z, the substeps and the coil time constant tau_e. Commands
+    must be pure functions of time (sim/commands.py, diagnosis.replay.RecordedCommand)."""
+
+    def __init__(self, max_bytes: int = 64 << 20):
+        self.max_bytes = int(max_bytes)
+        self._drives: OrderedDict = OrderedDict()
+        self._bytes = 0
+        self._pools: dict = {}
+        self._finalizer = weakref.finalize(self, _close_pools, self._pools)
+
+    @staticmethod
+    def key(run: Run, setup, n_steps: int, h: float) -> tuple:
+        if run.experiment == "valve":
+            return (id(run.command), "valve", n_steps, h)
+        p = setup.params
+        return (id(run.command), run.experiment, run.mode, float(run.duration), float(run.rest_command), n_steps, h,
+                p.T, p.theta_v, p.dtheta, p.N_0, p.Z, int(setup.numerics["substeps"]),
+                float(setup.numerics["tau_e"]))
+
+    def drive(self, run: Run, setup, n_steps: int, h: float, out: np.ndarray) -> _Drive:
+        """The run's drive (computed on a miss), its inputs written into `out`."""
+        key = self.key(run, setup, n_steps, h)
+        hit = self._drives.get(key)
+        if hit is not None and hit.command is run.command:
+            self._drives.move_to_end(key)
+            out[:, :hit.inputs.shape[1]] = hit.inputs
+            return hit
+        _, schedule = _controls(run, setup, n_steps, h, out=out)
+        used = 2 + 2 * int(setup.numerics["substeps"])
+        entry = _Drive(run.command, out[:, :used].copy(), schedule)
+        self._store(key, entry)
+        return entry
+
+    def _store(self, key, entry: _Drive) -> None:
+        old = self._drives.pop(key, None)
+        if old is not None:
+            self._bytes -= old.nbytes
+        self._drives[key] = entry
+        self._bytes += entry.nbytes
+        self.trim()
+
+    def trim(self) -> None:
+        while self._bytes > self.max_bytes and len(self._drives) > 1:
+            _, old = self._drives.popitem(last=False)
+            self._bytes -= old.nbytes
+
+    def pool(self, nthread: int):
+        """A rollout pool of `nthread` threads (0: the calling thread), started once."""
+        pool = self._pools.get(nthread)
+        if pool is None:
+            pool = self._pools[nthread] = mujoco.rollout.Rollout(nthread=nthread)
+        return pool
+
+    def close(self) -> None:
+        self._finalizer()
+
+
+def _close_pools(pools: dict) -> None:
+    for pool in pools.values():
+        pool.close()
+    pools.clear()
+
+
+def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None,
+                   stepping: Stepping | None = None) -> list[SimulationResult]:
+    """Simulate many runs, batched on MuJoCo's rollout thread pool. `stepping` (optional)
+    keeps the runs' drive inputs and the thread pool for later calls (Stepping)."""
     if not runs:
         raise Valve2dError("nothing to simulate: empty list of runs")
     nthread = nthread or min(len(runs), os.cpu_count() or 1)
@@ -151,18 +245,53 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -
         init = np.stack([initial_state(prepared[i][1], prepared[i][5]) for i in members])
         nu = models[0].nu
         control = np.zeros((len(members), n_steps, nu + models[0].nuserdata))
+        drives = [None] * len(members)
         for k, i in enumerate(members):
             run, m, setup = prepared[i][:3]
-            prepared[i][3] = _controls(run, setup, n_steps, m.opt.timestep, out=control[k, :, nu:])[1]
-        with _profiling_timers_off(), mujoco.rollout.Rollout(nthread=len(datas) if len(datas) > 1 else 0) as pool:
-            state, _ = pool.rollout(models, datas, init, control, control_spec=_CONTROL_SPEC)
+            if stepping is None:
+                prepared[i][3] = _controls(run, setup, n_steps, m.opt.timestep, out=control[k, :, nu:])[1]
+            else:
+                drives[k] = stepping.drive(run, setup, n_steps, m.opt.timestep, control[k, :, nu:])
+                prepared[i][3] = drives[k].schedule
+        threads = len(datas) if len(datas) > 1 else 0
+        with _profiling_timers_off(), contextlib.ExitStack() as stack:
+            if stepping is None:
+                pool = stack.enter_context(mujoco.rollout.Rollout(nthread=threads))
+            else:
+                pool = stepping.pool(threads)
+            state, _ = _rollout(pool, models, datas, init, control, n_steps)
         del control
         off = state_offsets(models[0])
         for k, i in enumerate(members):
-            results[i] = _result(prepared[i], init[k], state[k], off, layout)
+            results[i] = _result(prepared[i], init[k], state[k], off, layout, drives[k])
             if progress is not None:
                 progress.update(1)
+    if stepping is not None:
+        stepping.trim()
     return results
+
+
+_FULL_PHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
+
+
+def _rollout(pool, models, datas, init, control, n_steps):
+    """pool.rollout of one group (equal step counts) into preallocated outputs: the models
+    are one MJCF's (checked, as the wrapper would), so its shape checks and its copy of
+    the inputs are skipped."""
+    nstate = mujoco.mj_stateSize(models[0], _FULL_PHYSICS)
+    ncontrol = mujoco.mj_stateSize(models[0], _CONTROL_SPEC)
+    for m in models[1:]:
+        if (mujoco.mj_stateSize(m, _FULL_PHYSICS) != nstate or mujoco.mj_stateSize(m, _CONTROL_SPEC) != ncontrol
+                or m.nv != models[0].nv or m.nsensordata != models[0].nsensordata):
+            raise ValueError("models are not compatible")
+    if init.shape != (len(models), nstate) or control.shape != (len(models), n_steps, ncontrol):
+        raise ValueError("rollout inputs of the wrong shape")
+    init = np.ascontiguousarray(init, dtype=np.float64)
+    control = np.ascontiguousarray(control, dtype=np.float64)
+    state = np.empty((len(models), n_steps, nstate))
+    sensordata = np.empty((len(models), n_steps, models[0].nsensordata))
+    return pool.rollout(models, datas, init, control, control_spec=_CONTROL_SPEC, skip_checks=True, nstep=n_steps,
+                        state=state, sensordata=sensordata)
 
 
 _TIMERS_LOCK = threading.Lock()
@@ -202,7 +331,7 @@ def _check_rest_command(run: Run) -> None:
                            f"{stroke:g} rad")
 
 
-def _result(item, init, states, off, layout) -> SimulationResult:
+def _result(item, init, states, off, layout, drive: _Drive | None = None) -> SimulationResult:
     run, m, setup, schedule, n_steps, rest = item
     h = m.opt.timestep
     t = np.arange(n_steps + 1) * h
@@ -229,16 +358,19 @@ def _result(item, init, states, off, layout) -> SimulationResult:
             f"numerically unstable run{(' ' + run.label) if run.label else ''}: the state blew up at "
             f"t = {t_bad:.6g} s with dt = {h:g} s; use a smaller --dt")
     if run.experiment == "valve":
-        theta_true = run.command(t)
+        theta_true = _command_side(drive, "u", lambda: run.command(t))
         u = theta_true
         field_angle = np.zeros_like(t)
         command_angle = np.zeros_like(t)
     else:
         theta_true = column(qa["spool_rotation"])
-        u = run.command(t)
-        field_angle = schedule.at(t)
-        idx = np.clip(np.searchsorted(schedule.command_times, t, side="right") - 1, 0, None)
-        command_angle = schedule.command[idx]
+        u = _command_side(drive, "u", lambda: run.command(t))
+        field_angle = _command_side(drive, "field_angle", lambda: schedule.at(t))
+
+        def limited():
+            idx = np.clip(np.searchsorted(schedule.command_times, t, side="right") - 1, 0, None)
+            return schedule.command[idx]
+        command_angle = _command_side(drive, "command_angle", limited)
     extras = {}
     if setup.numerics["cavitation"] > 0.5:
         extras["cavity_volume"] = column(off["plugin"] + layout["cavity_volume"])   # V_cav(t_i) [m^3]
@@ -259,6 +391,17 @@ def _result(item, init, states, off, layout) -> SimulationResult:
         chamber_pressure=step_output("chamber_pressure"), slips=column(off["plugin"] + layout["slips"]),
         dt=h, extras=extras,
     )
+
+
+def _command_side(drive: _Drive | None, name: str, compute) -> np.ndarray:
+    """An output that depends only on the command side of the run (`compute()`), kept in
+    its drive entry if there is one (a copy is returned: the result owns its arrays)."""
+    if drive is None:
+        return compute()
+    hit = drive.outputs.get(name)
+    if hit is None:
+        hit = drive.outputs[name] = np.asarray(compute(), dtype=float)
+    return hit.copy()
 
 
 def report_slips(result: SimulationResult, stream=None) -> None:

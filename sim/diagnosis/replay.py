@@ -32,7 +32,7 @@ from ..errors import NumericalInstability, Valve2dError
 from ..measurement import measured
 from ..model import DEFAULT_TIMESTEP_S, DISCOVERED_TIMESTEP_S, physics_setup, stability_limit, stiffest_oil_column
 from ..parameters import ValveParameters
-from ..simulate import Run, simulate_batch
+from ..simulate import Run, Stepping, simulate_batch
 
 __all__ = ["SENSOR_EFFECTS", "SCREEN_TIMESTEP_S", "REST_SETTLE_S", "Spec", "Prediction", "Replayer",
            "RecordedCommand", "ambiguous_jumps", "measure_signal", "rest_started", "split_effects", "timestep"]
@@ -333,6 +333,9 @@ class Replayer:
     failures: int = 0
     jumps: dict = field(default_factory=dict)        # recording -> (ambiguous jump indices, early flags)
     _cache: OrderedDict = field(default_factory=OrderedDict)
+    # the recorded commands' controller schedules and drive inputs (the same under every
+    # model that leaves the controller and the drive alone) and one rollout thread pool
+    _stepping: Stepping = field(default_factory=Stepping, repr=False)
 
     def run_for(self, i: int, spec: Spec, dt: float) -> tuple[Run, float]:
         """The rest-started run that replays recording i under `spec`, and its lead time."""
@@ -494,7 +497,7 @@ class Replayer:
     def _bisect(self, runs):
         """simulate_batch raises for the whole batch when one run blows up: retry halves."""
         try:
-            return simulate_batch(runs, progress=self.progress)
+            return simulate_batch(runs, progress=self.progress, stepping=self._stepping)
         except (NumericalInstability, Valve2dError):
             if len(runs) == 1:
                 return [None]
