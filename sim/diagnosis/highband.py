@@ -73,11 +73,16 @@ def _bands(n: int, fs: float, edges: tuple) -> tuple:
 
 
 def band_powers(hb: HighBand, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(power per band [unit^2], degrees of freedom per band) of y's Hann periodogram."""
-    n = len(y)
+    """(power per band [unit^2], degrees of freedom per band) of y's Hann periodogram;
+    y 2-D: the powers of each row (one FFT call), rows x bands."""
+    y = np.asarray(y, dtype=float)
+    n = y.shape[-1]
     idx, inside, bins, w, w2 = _bands(n, hb.sample_rate_hz, tuple(hb.edges))
-    spec = np.abs(np.fft.rfft((y - np.mean(y)) * w)) ** 2 * (2.0 / (w2 * n))
-    out = np.bincount(idx[inside], weights=spec[inside], minlength=len(hb.edges) - 1)
+    rows = y.reshape(-1, n)
+    centred = np.vstack([(r - np.mean(r)) * w for r in rows])
+    spec = np.abs(np.fft.rfft(centred, axis=-1)) ** 2 * (2.0 / (w2 * n))
+    out = np.vstack([np.bincount(idx[inside], weights=s[inside], minlength=len(hb.edges) - 1) for s in spec])
+    out = out[0] if y.ndim == 1 else out
     # Hann bins overlap: about 2 degrees of freedom per 1.5 bins
     return out, np.maximum(2.0 * bins / 1.5, 2.0)
 

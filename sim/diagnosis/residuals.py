@@ -85,6 +85,7 @@ class Target:
     noise_hf: dict = field(default_factory=dict)    # signal -> noise power per high band
     params: object = None                           # the nominal ValveParameters
     _noise_ms: dict = field(default_factory=dict)
+    _noise_dof: dict = field(default_factory=dict)   # signal -> (the NoiseSpectrum, its dof_of_ms)
 
     @property
     def uniform(self) -> bool:
@@ -108,7 +109,10 @@ class Target:
         spec = self.noise.get(sig)
         if spec is None:
             return 1.0, math.inf
-        return spec.dof_of_ms(float(self.grid[-1] - self.grid[0]), self.band), spec.dof
+        hit = self._noise_dof.get(sig)      # every evaluation asks: kept with the spectrum it is of
+        if hit is None or hit[0] is not spec:
+            hit = self._noise_dof[sig] = (spec, spec.dof_of_ms(float(self.grid[-1] - self.grid[0]), self.band))
+        return hit[1], spec.dof
 
     def weight(self, sig: str) -> float:
         """1 / sqrt(noise ms + (floor RMS)^2) of the whitened comparison."""
@@ -278,9 +282,12 @@ def predicted_on_grid(target: Target, pred, sig: str, shift: float) -> np.ndarra
     return target.to_grid(np.interp(target.t - shift_for(target, shift), pred.t, getattr(pred, sig)))
 
 
-def _residual(tg: Target, pred, sig: str) -> np.ndarray:
-    """Raw residual at the recording's own times, on its grid."""
-    return tg.to_grid(tg.recorded[sig] - np.interp(tg.t, pred.t, getattr(pred, sig)))
+def _residual(tg: Target, pred, sig: str, at_t: np.ndarray | None = None) -> np.ndarray:
+    """Raw residual at the recording's own times, on its grid (`at_t`: the prediction
+    already read at them)."""
+    if at_t is None:
+        at_t = np.interp(tg.t, pred.t, getattr(pred, sig))
+    return tg.to_grid(tg.recorded[sig] - at_t)
 
 
 def evaluate(targets: list[Target], preds: list, indices: list[int], shift: float | None = None, *,
@@ -295,12 +302,13 @@ def evaluate(targets: list[Target], preds: list, indices: list[int], shift: floa
     del shift
     if any(p is None for p in preds):
         return Evaluation(0.0, {}, failed=True)
-    blocks = {}
+    blocks, hf = {}, {}
     for i, pred in zip(indices, preds):
         tg = targets[i]
         if not tg.signals:
             continue
-        rows = [_residual(tg, pred, sig) for sig in tg.signals]
+        at_t = [np.interp(tg.t, pred.t, getattr(pred, sig)) for sig in tg.signals]
+        rows = [_residual(tg, pred, sig, y) for sig, y in zip(tg.signals, at_t)]
         n = len(tg.grid)
         spec, m, pad = tg.band.spectrum(np.vstack(rows))
         gains = np.vstack([tg.white[sig].gain for sig in tg.signals])
@@ -320,20 +328,21 @@ def evaluate(targets: list[Target], preds: list, indices: list[int], shift: floa
             ex = Excess(ms, tg.noise_ms(sig), tg.rms[sig] ** 2, n_dof, noise_dof, n, float(np.mean(wres**2)),
                         wt.noise_ms, wt.dof)
             blocks[i, sig] = Block(i, sig, res, ex, tg.weight(sig), c, wres)
-    return Evaluation(0.0, blocks, hf=_hf_blocks(targets, preds, indices))
+        hf.update(_hf_blocks(tg, at_t))
+    return Evaluation(0.0, blocks, hf=hf)
 
 
-def _hf_blocks(targets, preds, indices) -> dict:
+def _hf_blocks(tg: Target, at_t: list) -> dict:
+    """The high-band blocks of one recording, from its compared signals' predictions read
+    at its sample times (`at_t`, in the order of tg.signals)."""
+    if tg.hb is None or not tg.ripple_hf:
+        return {}
     out = {}
-    for i, pred in zip(indices, preds):
-        tg = targets[i]
-        if tg.hb is None or not tg.ripple_hf:
-            continue
-        for sig in tg.signals:
-            p_rec, dof = tg.rec_hf[sig]
-            p_pred, _ = band_powers(tg.hb, np.interp(tg.t, pred.t, getattr(pred, sig)))
-            out[i, sig] = hf_block(i, sig, p_rec=p_rec, dof=dof, p_pred=p_pred, p_noise=tg.noise_hf[sig],
-                                   p_ripple_nominal=tg.ripple_hf[sig], rms=tg.rms[sig])
+    powers = band_powers(tg.hb, np.vstack(at_t))[0]
+    for sig, p_pred in zip(tg.signals, powers):
+        p_rec, dof = tg.rec_hf[sig]
+        out[tg.index, sig] = hf_block(tg.index, sig, p_rec=p_rec, dof=dof, p_pred=p_pred, p_noise=tg.noise_hf[sig],
+                                      p_ripple_nominal=tg.ripple_hf[sig], rms=tg.rms[sig])
     return out
 
 
