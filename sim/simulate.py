@@ -125,7 +125,7 @@ def _controls(run: Run, setup, n_steps: int, h: float, out: np.ndarray | None = 
 @dataclass
 class _Drive:
     """One run's controller schedule and plugin inputs (`_controls`), and the command-side
-    outputs of its result (u, theta_m, theta_c on the output grid), computed once."""
+    outputs of its result (u, theta_m, theta_c on the output grid; read-only), computed once."""
 
     command: object               # kept alive: its id is part of the key
     inputs: np.ndarray            # the used columns of `_controls`' array
@@ -335,12 +335,18 @@ def _result(item, init, states, off, layout, drive: _Drive | None = None) -> Sim
     run, m, setup, schedule, n_steps, rest = item
     h = m.opt.timestep
     t = np.arange(n_steps + 1) * h
-
-    def column(offset):   # the state's column over t_0 (the initial state) ... t_n
-        out = np.empty(n_steps + 1)
-        out[0] = init[offset]
-        out[1:] = states[:, offset]
-        return out
+    cavitation = setup.numerics["cavitation"] > 0.5
+    qa = {name: off["qpos"] + m.joint(name).qposadr[0] for name in ("rotor", "spool_rotation", "spool_slide")}
+    at = {"x_true": qa["spool_slide"], "unstable": off["plugin"] + layout["unstable"],
+          "theta_true": qa["spool_rotation"], "rotor": qa["rotor"], "slips": off["plugin"] + layout["slips"]}
+    if cavitation:
+        at["cavity_volume"] = off["plugin"] + layout["cavity_volume"]
+    # the state's columns over t_0 (the initial state) ... t_n, gathered in one pass
+    offsets = list(at.values())
+    block = np.empty((len(offsets), n_steps + 1))
+    block[:, 0] = init[offsets]
+    block[:, 1:] = states[:, offsets].T
+    column = dict(zip(at, block))
 
     def step_output(name):   # computed during the step that starts at t_i: states[i+1] holds it
         out = np.empty(n_steps + 1)
@@ -348,9 +354,8 @@ def _result(item, init, states, off, layout, drive: _Drive | None = None) -> Sim
         out[-1] = out[-2]
         return out
 
-    qa = {name: off["qpos"] + m.joint(name).qposadr[0] for name in ("rotor", "spool_rotation", "spool_slide")}
-    x_true = column(qa["spool_slide"])
-    unstable = column(off["plugin"] + layout["unstable"])
+    x_true = column["x_true"]
+    unstable = column["unstable"]
     bad = ~np.isfinite(x_true) | (np.abs(x_true) > _MAX_SPOOL_TRAVEL_M) | (unstable > 0)
     if bad.any():
         t_bad = t[np.argmax(bad)]
@@ -363,7 +368,7 @@ def _result(item, init, states, off, layout, drive: _Drive | None = None) -> Sim
         field_angle = np.zeros_like(t)
         command_angle = np.zeros_like(t)
     else:
-        theta_true = column(qa["spool_rotation"])
+        theta_true = column["theta_true"]
         u = _command_side(drive, "u", lambda: run.command(t))
         field_angle = _command_side(drive, "field_angle", lambda: schedule.at(t))
 
@@ -372,8 +377,8 @@ def _result(item, init, states, off, layout, drive: _Drive | None = None) -> Sim
             return schedule.command[idx]
         command_angle = _command_side(drive, "command_angle", limited)
     extras = {}
-    if setup.numerics["cavitation"] > 0.5:
-        extras["cavity_volume"] = column(off["plugin"] + layout["cavity_volume"])   # V_cav(t_i) [m^3]
+    if cavitation:
+        extras["cavity_volume"] = column["cavity_volume"]                              # V_cav(t_i) [m^3]
     if setup.numerics["jet_coef"] != 0.0:
         extras["jet_force"] = step_output("jet_force")                                # F_A - F_B [N]
     s = setup.sensor
@@ -387,21 +392,23 @@ def _result(item, init, states, off, layout, drive: _Drive | None = None) -> Sim
     return SimulationResult(
         run=run, t=t, u=u, theta=theta, x=x,
         theta_true=theta_true, x_true=x_true, field_angle=field_angle,
-        command_angle=command_angle, rotor_angle=column(qa["rotor"]),
-        chamber_pressure=step_output("chamber_pressure"), slips=column(off["plugin"] + layout["slips"]),
+        command_angle=command_angle, rotor_angle=column["rotor"],
+        chamber_pressure=step_output("chamber_pressure"), slips=column["slips"],
         dt=h, extras=extras,
     )
 
 
 def _command_side(drive: _Drive | None, name: str, compute) -> np.ndarray:
     """An output that depends only on the command side of the run (`compute()`), kept in
-    its drive entry if there is one (a copy is returned: the result owns its arrays)."""
+    its drive entry if there is one and then shared by every result of that drive, read-only
+    (writing into it raises instead of changing another result)."""
     if drive is None:
         return compute()
     hit = drive.outputs.get(name)
     if hit is None:
-        hit = drive.outputs[name] = np.asarray(compute(), dtype=float)
-    return hit.copy()
+        hit = drive.outputs[name] = np.array(compute(), dtype=float)
+        hit.flags.writeable = False
+    return hit
 
 
 def report_slips(result: SimulationResult, stream=None) -> None:
