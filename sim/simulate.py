@@ -97,12 +97,13 @@ class SimulationResult:
         return cols
 
 
-def _controls(run: Run, setup, n_steps: int, h: float, out: np.ndarray | None = None
+def _controls(run: Run, setup, n_steps: int, h: float, out: np.ndarray | None = None, schedule=None
               ) -> tuple[np.ndarray, object]:
     """The plugin's inputs of every step (valve_plugin.c): the field angle's mean, the imposed
     spool angle at mid-step (valve), and for each substep of the rotation the phase currents
     hat-averaged over its window (laws.phase_current_hat_means). Written into `out`
-    (n_steps x the MJCF's nuserdata, zeros) if given."""
+    (n_steps x the MJCF's nuserdata, zeros) if given. `schedule`: the controller's field
+    schedule of this run if already known (_schedule)."""
     p = setup.params
     substeps = int(setup.numerics["substeps"])
     ctrl = np.zeros((n_steps, 2 + 2 * MAX_SUBSTEPS)) if out is None else out
@@ -110,8 +111,8 @@ def _controls(run: Run, setup, n_steps: int, h: float, out: np.ndarray | None = 
     if run.experiment == "valve":
         ctrl[:, 1] = run.command(starts + 0.5 * h)
         return ctrl, None
-    controller = RateLimitedMicrostepper.from_parameters(p, run.mode)
-    schedule = controller.schedule(run.command, run.duration + h, run.rest_command)
+    if schedule is None:
+        schedule = _schedule(run, p, h)
     h_s = h / substeps
     centres = (starts[:, None] + h_s * np.arange(substeps)[None, :]).ravel() if substeps > 1 else starts
     za = p.Z * run.rest_command
@@ -120,6 +121,12 @@ def _controls(run: Run, setup, n_steps: int, h: float, out: np.ndarray | None = 
     ctrl[:, 0] = means[::substeps, 2]
     ctrl[:, 2:2 + 2 * substeps] = means[:, :2].reshape(n_steps, 2 * substeps)
     return ctrl, schedule
+
+
+def _schedule(run: Run, p: ValveParameters, h: float):
+    """The controller's field schedule of a digital run (over its duration and one step)."""
+    controller = RateLimitedMicrostepper.from_parameters(p, run.mode)
+    return controller.schedule(run.command, run.duration + h, run.rest_command)
 
 
 @dataclass
@@ -149,24 +156,33 @@ class Stepping:
     A drive entry is keyed by the command object's identity (the entry holds the object, so
     its id cannot be reused while the entry lives), the experiment, controller mode,
     duration, rest command, step count, timestep, and every parameter `_controls` reads:
-    T, theta_v, dtheta, N_0, Z, the substeps and the coil time constant tau_e. Commands
-    must be pure functions of time (sim/commands.py, diagnosis.replay.RecordedCommand)."""
+    T, theta_v, dtheta, N_0, Z, the substeps and the coil time constant tau_e. The field
+    schedule alone is also kept under the part of that key it depends on (not Z, the
+    substeps, tau_e or the step count), so that a coil_lag fit recomputes only the hat
+    means. Commands must be pure functions of time (sim/commands.py,
+    diagnosis.replay.RecordedCommand)."""
 
-    def __init__(self, max_bytes: int = 64 << 20):
+    def __init__(self, max_bytes: int = 64 << 20, max_schedules: int = 256):
         self.max_bytes = int(max_bytes)
+        self.max_schedules = int(max_schedules)
         self._drives: OrderedDict = OrderedDict()
+        self._schedules: OrderedDict = OrderedDict()     # schedule_key -> (command, FieldSchedule)
         self._bytes = 0
         self._pools: dict = {}
         self._finalizer = weakref.finalize(self, _close_pools, self._pools)
 
     @staticmethod
-    def key(run: Run, setup, n_steps: int, h: float) -> tuple:
+    def schedule_key(run: Run, p: ValveParameters, h: float) -> tuple:
+        return (id(run.command), run.experiment, run.mode, float(run.duration), float(run.rest_command), h,
+                p.T, p.theta_v, p.dtheta, p.N_0)
+
+    @classmethod
+    def key(cls, run: Run, setup, n_steps: int, h: float) -> tuple:
         if run.experiment == "valve":
             return (id(run.command), "valve", n_steps, h)
         p = setup.params
-        return (id(run.command), run.experiment, run.mode, float(run.duration), float(run.rest_command), n_steps, h,
-                p.T, p.theta_v, p.dtheta, p.N_0, p.Z, int(setup.numerics["substeps"]),
-                float(setup.numerics["tau_e"]))
+        return cls.schedule_key(run, p, h) + (n_steps, p.Z, int(setup.numerics["substeps"]),
+                                              float(setup.numerics["tau_e"]))
 
     def drive(self, run: Run, setup, n_steps: int, h: float, out: np.ndarray) -> _Drive:
         """The run's drive (computed on a miss), its inputs written into `out`."""
@@ -176,7 +192,19 @@ class Stepping:
             self._drives.move_to_end(key)
             out[:, :hit.inputs.shape[1]] = hit.inputs
             return hit
-        _, schedule = _controls(run, setup, n_steps, h, out=out)
+        schedule = None
+        if run.experiment != "valve":
+            skey = self.schedule_key(run, setup.params, h)
+            held = self._schedules.get(skey)
+            if held is not None and held[0] is run.command:
+                schedule = held[1]
+                self._schedules.move_to_end(skey)
+            else:
+                schedule = _schedule(run, setup.params, h)
+                self._schedules[skey] = (run.command, schedule)
+                while len(self._schedules) > self.max_schedules:
+                    self._schedules.popitem(last=False)
+        _, schedule = _controls(run, setup, n_steps, h, out=out, schedule=schedule)
         used = 2 + 2 * int(setup.numerics["substeps"])
         entry = _Drive(run.command, out[:, :used].copy(), schedule)
         self._store(key, entry)

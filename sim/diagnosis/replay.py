@@ -336,6 +336,7 @@ class Replayer:
     # the recorded commands' controller schedules and drive inputs (the same under every
     # model that leaves the controller and the drive alone) and one rollout thread pool
     _stepping: Stepping = field(default_factory=Stepping, repr=False)
+    _rates: dict = field(default_factory=dict, repr=False)     # recording -> (it, its sample rate)
 
     def run_for(self, i: int, spec: Spec, dt: float) -> tuple[Run, float]:
         """The rest-started run that replays recording i under `spec`, and its lead time."""
@@ -412,13 +413,21 @@ class Replayer:
             out[rec.name] = tuple(choice)
         return out
 
+    def _sample_rate(self, i: int) -> float:
+        """1 / the median sample interval of recording i (kept with the recording it is of)."""
+        rec = self.recordings[i]
+        hit = self._rates.get(i)
+        if hit is None or hit[0] is not rec:
+            hit = self._rates[i] = (rec, 1.0 / float(np.median(np.diff(rec.t))))
+        return hit[1]
+
     def _key_jumps(self, i: int):
         return self.jumps.get(i, ((), ()))[1]
 
     def predict(self, specs: list[Spec], indices: list[int], dt_target: float = DEFAULT_TIMESTEP_S
                 ) -> list[list[Prediction | None]]:
         """Predictions[spec][recording] (None where the model blew up or is invalid)."""
-        fs = {i: 1.0 / float(np.median(np.diff(self.recordings[i].t))) for i in indices}
+        fs = {i: self._sample_rate(i) for i in indices}
         keys, todo = {}, OrderedDict()
         for s, spec in enumerate(specs):
             for i in indices:
@@ -463,8 +472,7 @@ class Replayer:
         (what the discovery's library reads along the base model's trajectories)."""
         prepared = []
         for i in indices:
-            fs = 1.0 / float(np.median(np.diff(self.recordings[i].t)))
-            prepared.append(self.run_for(i, spec, timestep(spec, dt_target, fs)))
+            prepared.append(self.run_for(i, spec, timestep(spec, dt_target, self._sample_rate(i))))
         results = self._bisect([run for run, _ in prepared])
         out = []
         for (run, lead), res in zip(prepared, results):

@@ -304,32 +304,39 @@ def evaluate(targets: list[Target], preds: list, indices: list[int], shift: floa
         return Evaluation(0.0, {}, failed=True)
     blocks, hf = {}, {}
     for i, pred in zip(indices, preds):
-        tg = targets[i]
-        if not tg.signals:
-            continue
-        at_t = [np.interp(tg.t, pred.t, getattr(pred, sig)) for sig in tg.signals]
-        rows = [_residual(tg, pred, sig, y) for sig, y in zip(tg.signals, at_t)]
-        n = len(tg.grid)
-        spec, m, pad = tg.band.spectrum(np.vstack(rows))
-        gains = np.vstack([tg.white[sig].gain for sig in tg.signals])
-        white = tg.band.back(spec * gains, m, pad, n)
-        phys = tg.band.back(spec * tg.band.response(m), m, pad, n) if full else None
-        for k, sig in enumerate(tg.signals):
-            wt = tg.white[sig]
-            wres = white[k] - wt.basis @ (wt.basis.T @ white[k])
-            n_dof, noise_dof = tg.noise_dof(sig)
-            if full:
-                Q, _ = tg.basis[sig]
-                c = Q.T @ phys[k]
-                res = phys[k] - Q @ c
-                ms = float(np.mean(res**2))
-            else:
-                res, c, ms = None, None, math.nan
-            ex = Excess(ms, tg.noise_ms(sig), tg.rms[sig] ** 2, n_dof, noise_dof, n, float(np.mean(wres**2)),
-                        wt.noise_ms, wt.dof)
-            blocks[i, sig] = Block(i, sig, res, ex, tg.weight(sig), c, wres)
-        hf.update(_hf_blocks(tg, at_t))
+        if targets[i].signals:
+            b, h = _recording_blocks(targets[i], pred, full)
+            blocks.update(b)
+            hf.update(h)
     return Evaluation(0.0, blocks, hf=hf)
+
+
+def _recording_blocks(tg: Target, pred, full: bool) -> tuple[dict, dict]:
+    """The comparison blocks and high-band blocks of one recording (evaluate)."""
+    i = tg.index
+    blocks = {}
+    at_t = [np.interp(tg.t, pred.t, getattr(pred, sig)) for sig in tg.signals]
+    rows = [_residual(tg, pred, sig, y) for sig, y in zip(tg.signals, at_t)]
+    n = len(tg.grid)
+    spec, m, pad = tg.band.spectrum(np.vstack(rows))
+    gains = np.vstack([tg.white[sig].gain for sig in tg.signals])
+    white = tg.band.back(spec * gains, m, pad, n)
+    phys = tg.band.back(spec * tg.band.response(m), m, pad, n) if full else None
+    for k, sig in enumerate(tg.signals):
+        wt = tg.white[sig]
+        wres = white[k] - wt.basis @ (wt.basis.T @ white[k])
+        n_dof, noise_dof = tg.noise_dof(sig)
+        if full:
+            Q, _ = tg.basis[sig]
+            c = Q.T @ phys[k]
+            res = phys[k] - Q @ c
+            ms = float(np.mean(res**2))
+        else:
+            res, c, ms = None, None, math.nan
+        ex = Excess(ms, tg.noise_ms(sig), tg.rms[sig] ** 2, n_dof, noise_dof, n, float(np.mean(wres**2)),
+                    wt.noise_ms, wt.dof)
+        blocks[i, sig] = Block(i, sig, res, ex, tg.weight(sig), c, wres)
+    return blocks, _hf_blocks(tg, at_t)
 
 
 def _hf_blocks(tg: Target, at_t: list) -> dict:
