@@ -11,7 +11,7 @@ of recording folders and compare the outputs of two code versions.
 `run` calls the CLI (`python -m valve2d.sim.cli diagnose DIR --json --report`) once
 per folder, in a fresh process, so nothing is shared between diagnoses. `compare`
 diffs every JSON written (the diagnosis and a discovered model, if any) with the
-`timing` section left out, and the Markdown reports with the lines that state
+`timing` section and the discovery's `wall_s` and `cpu_s` left out, and the Markdown reports with the lines that state
 times left out. Floats are compared exactly; a difference is listed with its
 relative size, so a reordered sum (~1e-16) is told apart from a changed result.
 The campaigns are generated once and reused, so a change to the simulator cannot
@@ -82,9 +82,12 @@ def _diff(a, b, path: str, out: list) -> None:
         out.append((path, f"{a!r} != {b!r}", None))
 
 
+TIMING_KEYS = {"timing", "wall_s", "cpu_s"}     # the diagnosis's timing section, the discovery's times
+
+
 def _strip_timing(doc):
     if isinstance(doc, dict):
-        return {k: _strip_timing(v) for k, v in doc.items() if k != "timing"}
+        return {k: _strip_timing(v) for k, v in doc.items() if k not in TIMING_KEYS}
     if isinstance(doc, list):
         return [_strip_timing(v) for v in doc]
     return doc
