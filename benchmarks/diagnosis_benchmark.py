@@ -14,7 +14,9 @@ MuJoCo stepping is the time spent inside `mujoco.rollout.Rollout.rollout` (timed
 by wrapping it); everything else (model building, the controller schedule,
 residuals, noise, structure, fits, report-free bookkeeping) is "outside". The
 machine is shared: take wall-clock numbers from a quiet machine; CPU seconds and
-step counts are comparable anywhere.
+step counts are comparable anywhere. "CPU outside stepping" is the process's CPU
+time minus the CPU time it spent inside the rollouts (every thread), the outside
+work as a loaded machine cannot distort it.
 
     .venv/bin/python benchmarks/diagnosis_benchmark.py [--cases demo rig-control ...] [--quick] [--repeat N]
 
@@ -51,6 +53,7 @@ class _StepClock:
 
     def __init__(self):
         self.seconds = 0.0
+        self.cpu_seconds = 0.0
         self.calls = 0
         self._orig = mujoco.rollout.Rollout.rollout
 
@@ -58,11 +61,12 @@ class _StepClock:
         clock = self
 
         def timed(this, *args, **kwargs):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 return clock._orig(this, *args, **kwargs)
             finally:
                 clock.seconds += time.perf_counter() - t0
+                clock.cpu_seconds += time.process_time() - c0
                 clock.calls += 1
         mujoco.rollout.Rollout.rollout = timed
         return self
@@ -84,6 +88,7 @@ def run_case(name: str, root: Path, quick: bool, seed: int) -> dict:
     claims = [e["effect"] for e in res["explanation"]] + list(res["recalibrated"])
     return {"case": name, "seed": seed, "verdict": res["verdict"], "claims": claims, "remaining": len(res["remaining"]),
             "wall_s": wall, "cpu_s": cpu, "stepping_s": clock.seconds, "outside_share": 1.0 - clock.seconds / wall,
+            "outside_cpu_s": cpu - clock.cpu_seconds,
             "rollouts": t["rollouts"], "steps": t["simulated_steps"], "recordings": len(res["recordings"])}
 
 
@@ -95,6 +100,7 @@ def main(argv=None) -> int:
     ap.add_argument("--results", type=Path, default=HERE / "results" / "diagnosis.md")
     args = ap.parse_args(argv)
     rows = []
+    load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.cases:
             for k in range(args.repeat):
@@ -103,25 +109,27 @@ def main(argv=None) -> int:
                 claims = ",".join(row["claims"]) or "-"
                 print(f"{row['case']:13s} seed {row['seed']}: {row['verdict']:12s} {claims:20s} "
                       f"wall {row['wall_s']:6.1f} s  cpu {row['cpu_s']:6.1f} s  stepping {row['stepping_s']:6.1f} s  "
-                      f"outside {100 * row['outside_share']:4.0f} %  rollouts {row['rollouts']:5d}  "
+                      f"outside {100 * row['outside_share']:4.0f} % (cpu {row['outside_cpu_s']:5.1f} s)  "
+                      f"rollouts {row['rollouts']:5d}  "
                       f"steps {row['steps']:,}",
                       flush=True)
     n = len(rows)
     mean = lambda k: sum(r[k] for r in rows) / n  # noqa: E731
     lines = ["# Diagnosis cost (benchmarks/diagnosis_benchmark.py)", "",
              f"{n} campaign(s) of 14 recordings, {'quick' if args.quick else 'full'} diagnosis, "
-             f"{os.cpu_count()} cores; wall time on a shared machine is an upper bound.", "",
+             f"{os.cpu_count()} cores, load average {load:.1f} at the start; wall time on a shared machine is an "
+             "upper bound (CPU below wall: the rollouts did not get both cores).", "",
              "| case | seed | verdict | claims | wall [s] | CPU [s] | MuJoCo stepping [s] | outside stepping "
-             "| rollouts | steps |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| CPU outside stepping [s] | rollouts | steps |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['case']} | {r['seed']} | {r['verdict']} | {', '.join(r['claims']) or '-'} | "
                      f"{r['wall_s']:.1f} | {r['cpu_s']:.1f} | {r['stepping_s']:.1f} | "
-                     f"{100 * r['outside_share']:.0f} % | "
+                     f"{100 * r['outside_share']:.0f} % | {r['outside_cpu_s']:.1f} | "
                      f"{r['rollouts']} | {r['steps']:,} |")
     outside = 1 - sum(r["stepping_s"] for r in rows) / sum(r["wall_s"] for r in rows)
     lines += ["", f"Mean wall {mean('wall_s'):.1f} s, CPU {mean('cpu_s'):.1f} s, outside stepping "
-                  f"{100 * outside:.0f} % of wall time, "
+                  f"{100 * outside:.0f} % of wall time ({mean('outside_cpu_s'):.1f} CPU s), "
                   f"{mean('rollouts'):.0f} rollouts and {mean('steps') / 1e6:.2f} M steps per campaign.", ""]
     args.results.parent.mkdir(parents=True, exist_ok=True)
     args.results.write_text("\n".join(lines))
