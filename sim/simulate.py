@@ -14,6 +14,8 @@ import math
 import os
 import sys
 import threading
+import weakref
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import mujoco
@@ -95,12 +97,13 @@ class SimulationResult:
         return cols
 
 
-def _controls(run: Run, setup, n_steps: int, h: float, out: np.ndarray | None = None
+def _controls(run: Run, setup, n_steps: int, h: float, out: np.ndarray | None = None, schedule=None
               ) -> tuple[np.ndarray, object]:
     """The plugin's inputs of every step (valve_plugin.c): the field angle's mean, the imposed
     spool angle at mid-step (valve), and for each substep of the rotation the phase currents
     hat-averaged over its window (laws.phase_current_hat_means). Written into `out`
-    (n_steps x the MJCF's nuserdata, zeros) if given."""
+    (n_steps x the MJCF's nuserdata, zeros) if given. `schedule`: the controller's field
+    schedule of this run if already known (_schedule)."""
     p = setup.params
     substeps = int(setup.numerics["substeps"])
     ctrl = np.zeros((n_steps, 2 + 2 * MAX_SUBSTEPS)) if out is None else out
@@ -108,8 +111,8 @@ def _controls(run: Run, setup, n_steps: int, h: float, out: np.ndarray | None = 
     if run.experiment == "valve":
         ctrl[:, 1] = run.command(starts + 0.5 * h)
         return ctrl, None
-    controller = RateLimitedMicrostepper.from_parameters(p, run.mode)
-    schedule = controller.schedule(run.command, run.duration + h, run.rest_command)
+    if schedule is None:
+        schedule = _schedule(run, p, h)
     h_s = h / substeps
     centres = (starts[:, None] + h_s * np.arange(substeps)[None, :]).ravel() if substeps > 1 else starts
     za = p.Z * run.rest_command
@@ -120,8 +123,127 @@ def _controls(run: Run, setup, n_steps: int, h: float, out: np.ndarray | None = 
     return ctrl, schedule
 
 
-def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -> list[SimulationResult]:
-    """Simulate many runs, batched on MuJoCo's rollout thread pool."""
+def _schedule(run: Run, p: ValveParameters, h: float):
+    """The controller's field schedule of a digital run (over its duration and one step)."""
+    controller = RateLimitedMicrostepper.from_parameters(p, run.mode)
+    return controller.schedule(run.command, run.duration + h, run.rest_command)
+
+
+@dataclass
+class _Drive:
+    """One run's controller schedule and plugin inputs (`_controls`), and the command-side
+    outputs of its result (u, theta_m, theta_c on the output grid; read-only), computed once."""
+
+    command: object               # kept alive: its id is part of the key
+    inputs: np.ndarray            # the used columns of `_controls`' array
+    schedule: object
+    outputs: dict = field(default_factory=dict)
+
+    @property
+    def nbytes(self) -> int:
+        return self.inputs.nbytes + sum(v.nbytes for v in self.outputs.values())
+
+
+class Stepping:
+    """What a caller that simulates the same commands many times can keep between
+    `simulate_batch` calls (the diagnosis's Replayer: every hypothesis replays the same
+    recorded commands): the controller schedules and drive inputs of its runs (the
+    controller is open loop, so they depend only on the command, its timing and the
+    controller's and drive's parameters, never on the rest of the valve), and one
+    MuJoCo rollout thread pool. Bounded (least recently used entries go first); the pool
+    is closed with `close()` or when the object is collected.
+
+    A drive entry is keyed by the command object's identity (the entry holds the object, so
+    its id cannot be reused while the entry lives), the experiment, controller mode,
+    duration, rest command, step count, timestep, and every parameter `_controls` reads:
+    T, theta_v, dtheta, N_0, Z, the substeps and the coil time constant tau_e. The field
+    schedule alone is also kept under the part of that key it depends on (not Z, the
+    substeps, tau_e or the step count), so that a coil_lag fit recomputes only the hat
+    means. Commands must be pure functions of time (sim/commands.py,
+    diagnosis.replay.RecordedCommand)."""
+
+    def __init__(self, max_bytes: int = 64 << 20, max_schedules: int = 256):
+        self.max_bytes = int(max_bytes)
+        self.max_schedules = int(max_schedules)
+        self._drives: OrderedDict = OrderedDict()
+        self._schedules: OrderedDict = OrderedDict()     # schedule_key -> (command, FieldSchedule)
+        self._bytes = 0
+        self._pools: dict = {}
+        self._finalizer = weakref.finalize(self, _close_pools, self._pools)
+
+    @staticmethod
+    def schedule_key(run: Run, p: ValveParameters, h: float) -> tuple:
+        return (id(run.command), run.experiment, run.mode, float(run.duration), float(run.rest_command), h,
+                p.T, p.theta_v, p.dtheta, p.N_0)
+
+    @classmethod
+    def key(cls, run: Run, setup, n_steps: int, h: float) -> tuple:
+        if run.experiment == "valve":
+            return (id(run.command), "valve", n_steps, h)
+        p = setup.params
+        return cls.schedule_key(run, p, h) + (n_steps, p.Z, int(setup.numerics["substeps"]),
+                                              float(setup.numerics["tau_e"]))
+
+    def drive(self, run: Run, setup, n_steps: int, h: float, out: np.ndarray) -> _Drive:
+        """The run's drive (computed on a miss), its inputs written into `out`."""
+        key = self.key(run, setup, n_steps, h)
+        hit = self._drives.get(key)
+        if hit is not None and hit.command is run.command:
+            self._drives.move_to_end(key)
+            out[:, :hit.inputs.shape[1]] = hit.inputs
+            return hit
+        schedule = None
+        if run.experiment != "valve":
+            skey = self.schedule_key(run, setup.params, h)
+            held = self._schedules.get(skey)
+            if held is not None and held[0] is run.command:
+                schedule = held[1]
+                self._schedules.move_to_end(skey)
+            else:
+                schedule = _schedule(run, setup.params, h)
+                self._schedules[skey] = (run.command, schedule)
+                while len(self._schedules) > self.max_schedules:
+                    self._schedules.popitem(last=False)
+        _, schedule = _controls(run, setup, n_steps, h, out=out, schedule=schedule)
+        used = 2 + 2 * int(setup.numerics["substeps"])
+        entry = _Drive(run.command, out[:, :used].copy(), schedule)
+        self._store(key, entry)
+        return entry
+
+    def _store(self, key, entry: _Drive) -> None:
+        old = self._drives.pop(key, None)
+        if old is not None:
+            self._bytes -= old.nbytes
+        self._drives[key] = entry
+        self._bytes += entry.nbytes
+        self.trim()
+
+    def trim(self) -> None:
+        while self._bytes > self.max_bytes and len(self._drives) > 1:
+            _, old = self._drives.popitem(last=False)
+            self._bytes -= old.nbytes
+
+    def pool(self, nthread: int):
+        """A rollout pool of `nthread` threads (0: the calling thread), started once."""
+        pool = self._pools.get(nthread)
+        if pool is None:
+            pool = self._pools[nthread] = mujoco.rollout.Rollout(nthread=nthread)
+        return pool
+
+    def close(self) -> None:
+        self._finalizer()
+
+
+def _close_pools(pools: dict) -> None:
+    for pool in pools.values():
+        pool.close()
+    pools.clear()
+
+
+def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None,
+                   stepping: Stepping | None = None) -> list[SimulationResult]:
+    """Simulate many runs, batched on MuJoCo's rollout thread pool. `stepping` (optional)
+    keeps the runs' drive inputs and the thread pool for later calls (Stepping)."""
     if not runs:
         raise Valve2dError("nothing to simulate: empty list of runs")
     nthread = nthread or min(len(runs), os.cpu_count() or 1)
@@ -151,18 +273,53 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None) -
         init = np.stack([initial_state(prepared[i][1], prepared[i][5]) for i in members])
         nu = models[0].nu
         control = np.zeros((len(members), n_steps, nu + models[0].nuserdata))
+        drives = [None] * len(members)
         for k, i in enumerate(members):
             run, m, setup = prepared[i][:3]
-            prepared[i][3] = _controls(run, setup, n_steps, m.opt.timestep, out=control[k, :, nu:])[1]
-        with _profiling_timers_off(), mujoco.rollout.Rollout(nthread=len(datas) if len(datas) > 1 else 0) as pool:
-            state, _ = pool.rollout(models, datas, init, control, control_spec=_CONTROL_SPEC)
+            if stepping is None:
+                prepared[i][3] = _controls(run, setup, n_steps, m.opt.timestep, out=control[k, :, nu:])[1]
+            else:
+                drives[k] = stepping.drive(run, setup, n_steps, m.opt.timestep, control[k, :, nu:])
+                prepared[i][3] = drives[k].schedule
+        threads = len(datas) if len(datas) > 1 else 0
+        with _profiling_timers_off(), contextlib.ExitStack() as stack:
+            if stepping is None:
+                pool = stack.enter_context(mujoco.rollout.Rollout(nthread=threads))
+            else:
+                pool = stepping.pool(threads)
+            state, _ = _rollout(pool, models, datas, init, control, n_steps)
         del control
         off = state_offsets(models[0])
         for k, i in enumerate(members):
-            results[i] = _result(prepared[i], init[k], state[k], off, layout)
+            results[i] = _result(prepared[i], init[k], state[k], off, layout, drives[k])
             if progress is not None:
                 progress.update(1)
+    if stepping is not None:
+        stepping.trim()
     return results
+
+
+_FULL_PHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
+
+
+def _rollout(pool, models, datas, init, control, n_steps):
+    """pool.rollout of one group (equal step counts) into preallocated outputs: the models
+    are one MJCF's (checked, as the wrapper would), so its shape checks and its copy of
+    the inputs are skipped."""
+    nstate = mujoco.mj_stateSize(models[0], _FULL_PHYSICS)
+    ncontrol = mujoco.mj_stateSize(models[0], _CONTROL_SPEC)
+    for m in models[1:]:
+        if (mujoco.mj_stateSize(m, _FULL_PHYSICS) != nstate or mujoco.mj_stateSize(m, _CONTROL_SPEC) != ncontrol
+                or m.nv != models[0].nv or m.nsensordata != models[0].nsensordata):
+            raise ValueError("models are not compatible")
+    if init.shape != (len(models), nstate) or control.shape != (len(models), n_steps, ncontrol):
+        raise ValueError("rollout inputs of the wrong shape")
+    init = np.ascontiguousarray(init, dtype=np.float64)
+    control = np.ascontiguousarray(control, dtype=np.float64)
+    state = np.empty((len(models), n_steps, nstate))
+    sensordata = np.empty((len(models), n_steps, models[0].nsensordata))
+    return pool.rollout(models, datas, init, control, control_spec=_CONTROL_SPEC, skip_checks=True, nstep=n_steps,
+                        state=state, sensordata=sensordata)
 
 
 _TIMERS_LOCK = threading.Lock()
@@ -202,16 +359,22 @@ def _check_rest_command(run: Run) -> None:
                            f"{stroke:g} rad")
 
 
-def _result(item, init, states, off, layout) -> SimulationResult:
+def _result(item, init, states, off, layout, drive: _Drive | None = None) -> SimulationResult:
     run, m, setup, schedule, n_steps, rest = item
     h = m.opt.timestep
     t = np.arange(n_steps + 1) * h
-
-    def column(offset):   # the state's column over t_0 (the initial state) ... t_n
-        out = np.empty(n_steps + 1)
-        out[0] = init[offset]
-        out[1:] = states[:, offset]
-        return out
+    cavitation = setup.numerics["cavitation"] > 0.5
+    qa = {name: off["qpos"] + m.joint(name).qposadr[0] for name in ("rotor", "spool_rotation", "spool_slide")}
+    at = {"x_true": qa["spool_slide"], "unstable": off["plugin"] + layout["unstable"],
+          "theta_true": qa["spool_rotation"], "rotor": qa["rotor"], "slips": off["plugin"] + layout["slips"]}
+    if cavitation:
+        at["cavity_volume"] = off["plugin"] + layout["cavity_volume"]
+    # the state's columns over t_0 (the initial state) ... t_n, gathered in one pass
+    offsets = list(at.values())
+    block = np.empty((len(offsets), n_steps + 1))
+    block[:, 0] = init[offsets]
+    block[:, 1:] = states[:, offsets].T
+    column = dict(zip(at, block))
 
     def step_output(name):   # computed during the step that starts at t_i: states[i+1] holds it
         out = np.empty(n_steps + 1)
@@ -219,9 +382,8 @@ def _result(item, init, states, off, layout) -> SimulationResult:
         out[-1] = out[-2]
         return out
 
-    qa = {name: off["qpos"] + m.joint(name).qposadr[0] for name in ("rotor", "spool_rotation", "spool_slide")}
-    x_true = column(qa["spool_slide"])
-    unstable = column(off["plugin"] + layout["unstable"])
+    x_true = column["x_true"]
+    unstable = column["unstable"]
     bad = ~np.isfinite(x_true) | (np.abs(x_true) > _MAX_SPOOL_TRAVEL_M) | (unstable > 0)
     if bad.any():
         t_bad = t[np.argmax(bad)]
@@ -229,19 +391,22 @@ def _result(item, init, states, off, layout) -> SimulationResult:
             f"numerically unstable run{(' ' + run.label) if run.label else ''}: the state blew up at "
             f"t = {t_bad:.6g} s with dt = {h:g} s; use a smaller --dt")
     if run.experiment == "valve":
-        theta_true = run.command(t)
+        theta_true = _command_side(drive, "u", lambda: run.command(t))
         u = theta_true
         field_angle = np.zeros_like(t)
         command_angle = np.zeros_like(t)
     else:
-        theta_true = column(qa["spool_rotation"])
-        u = run.command(t)
-        field_angle = schedule.at(t)
-        idx = np.clip(np.searchsorted(schedule.command_times, t, side="right") - 1, 0, None)
-        command_angle = schedule.command[idx]
+        theta_true = column["theta_true"]
+        u = _command_side(drive, "u", lambda: run.command(t))
+        field_angle = _command_side(drive, "field_angle", lambda: schedule.at(t))
+
+        def limited():
+            idx = np.clip(np.searchsorted(schedule.command_times, t, side="right") - 1, 0, None)
+            return schedule.command[idx]
+        command_angle = _command_side(drive, "command_angle", limited)
     extras = {}
-    if setup.numerics["cavitation"] > 0.5:
-        extras["cavity_volume"] = column(off["plugin"] + layout["cavity_volume"])   # V_cav(t_i) [m^3]
+    if cavitation:
+        extras["cavity_volume"] = column["cavity_volume"]                              # V_cav(t_i) [m^3]
     if setup.numerics["jet_coef"] != 0.0:
         extras["jet_force"] = step_output("jet_force")                                # F_A - F_B [N]
     s = setup.sensor
@@ -255,10 +420,23 @@ def _result(item, init, states, off, layout) -> SimulationResult:
     return SimulationResult(
         run=run, t=t, u=u, theta=theta, x=x,
         theta_true=theta_true, x_true=x_true, field_angle=field_angle,
-        command_angle=command_angle, rotor_angle=column(qa["rotor"]),
-        chamber_pressure=step_output("chamber_pressure"), slips=column(off["plugin"] + layout["slips"]),
+        command_angle=command_angle, rotor_angle=column["rotor"],
+        chamber_pressure=step_output("chamber_pressure"), slips=column["slips"],
         dt=h, extras=extras,
     )
+
+
+def _command_side(drive: _Drive | None, name: str, compute) -> np.ndarray:
+    """An output that depends only on the command side of the run (`compute()`), kept in
+    its drive entry if there is one and then shared by every result of that drive, read-only
+    (writing into it raises instead of changing another result)."""
+    if drive is None:
+        return compute()
+    hit = drive.outputs.get(name)
+    if hit is None:
+        hit = drive.outputs[name] = np.array(compute(), dtype=float)
+        hit.flags.writeable = False
+    return hit
 
 
 def report_slips(result: SimulationResult, stream=None) -> None:
