@@ -118,7 +118,8 @@ def main(argv=None) -> int:
     lines = ["# Diagnosis cost (benchmarks/diagnosis_benchmark.py)", "",
              f"{n} campaign(s) of 14 recordings, {'quick' if args.quick else 'full'} diagnosis, "
              f"{os.cpu_count()} cores, load average {load:.1f} at the start; wall time on a shared machine is an "
-             "upper bound (CPU below wall: the rollouts did not get both cores).", "",
+             "upper bound" + (" (CPU below wall: the rollouts did not get both cores)"
+                              if sum(r["cpu_s"] for r in rows) < sum(r["wall_s"] for r in rows) else "") + ".", "",
              "| case | seed | verdict | claims | wall [s] | CPU [s] | MuJoCo stepping [s] | outside stepping "
              "| CPU outside stepping [s] | rollouts | steps |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
