@@ -46,8 +46,8 @@ from scipy.optimize import least_squares
 
 from .residuals import Evaluation, evaluate
 
-__all__ = ["CONSISTENCY_P", "Consistency", "Context", "FitResult", "build_spec", "consistency", "evaluate_values", "fit",
-           "step_error"]
+__all__ = ["CONSISTENCY_P", "Consistency", "Context", "FitResult", "build_spec", "cochran_q", "consistency",
+           "evaluate_values", "fit", "step_error"]
 
 _BAD_RESIDUAL = 1e3
 _PROFILE_ROUNDS = 5
@@ -441,8 +441,6 @@ def consistency(ctx: Context, result: FitResult, *, indices, dt, model_form: dic
     is not in the upper CONSISTENCY_P tail of chi-square with (n - 1) degrees of
     freedom (Cochran's Q; n the recordings that carry information). Returns [] when
     the rollouts fail or fewer than two recordings are informative."""
-    from scipy.stats import chi2
-
     from .noise import MODEL_FORM_FLOOR
 
     indices = list(indices)
@@ -509,10 +507,21 @@ def consistency(ctx: Context, result: FitResult, *, indices, dt, model_form: dic
         if len(est) < 2:
             out.append(Consistency(k, est, 0.0, 0, 1.0))
             continue
-        zi = np.array([e[1] for e in est])
-        wi = 1.0 / (np.array([e[2] for e in est]) / 1.96) ** 2
-        zbar = float(np.sum(wi * zi) / np.sum(wi))
-        q = float(np.sum(wi * (zi - zbar) ** 2))
-        dof = len(est) - 1
-        out.append(Consistency(k, [(i, k.from_z(v), h) for i, v, h in est], q, dof, float(chi2.sf(q, dof))))
+        q, dof, p = cochran_q([e[1] for e in est], [e[2] for e in est])
+        out.append(Consistency(k, [(i, k.from_z(v), h) for i, v, h in est], q, dof, p))
     return out
+
+
+def cochran_q(estimates, half_widths) -> tuple[float, int, float]:
+    """Cochran's heterogeneity test of estimates z_i with 95 % half-widths h_i
+    (s_i = h_i / 1.96): Q = sum_i (z_i - zbar)^2 / s_i^2 about the inverse-variance
+    mean zbar, its degrees of freedom n - 1 and its chi-square tail probability p
+    (Cochran 1954, The combination of estimates from different experiments)."""
+    from scipy.stats import chi2
+
+    zi = np.asarray(estimates, dtype=float)
+    wi = 1.0 / (np.asarray(half_widths, dtype=float) / 1.96) ** 2
+    zbar = float(np.sum(wi * zi) / np.sum(wi))
+    q = float(np.sum(wi * (zi - zbar) ** 2))
+    dof = len(zi) - 1
+    return q, dof, float(chi2.sf(q, dof))

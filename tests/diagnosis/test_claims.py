@@ -83,3 +83,26 @@ def test_effect_size_of_a_delay_is_the_closed_form(f, tau):
     assert pooled == pytest.approx(expected, rel=0.03)
     assert single == pytest.approx(expected, rel=0.03)
     assert f"{f:g} Hz" in where
+
+
+# ------------------------------------------------------------------ Cochran's Q (fit.cochran_q)
+def test_cochran_q_of_two_estimates_is_their_standardised_difference():
+    from valve2d.sim.diagnosis.fit import cochran_q
+
+    q, dof, p = cochran_q([1.0, 1.3], [1.96 * 0.1, 1.96 * 0.2])
+    assert dof == 1
+    assert q == pytest.approx(0.3**2 / (0.1**2 + 0.2**2))
+    assert p == pytest.approx(math.erfc(math.sqrt(q / 2)))      # chi-square(1) tail = 2 (1 - Phi(sqrt q))
+    assert cochran_q([0.5, 0.5, 0.5], [0.1, 0.2, 0.3])[0] == pytest.approx(0.0)
+
+
+def test_cochran_q_holds_its_size_on_agreeing_estimates():
+    """Estimates drawn about one value with their stated spreads: the test rejects at its
+    nominal rate (0.1 % and 5 %, within binomial scatter of 20000 draws)."""
+    from valve2d.sim.diagnosis.fit import CONSISTENCY_P, cochran_q
+
+    rng = np.random.default_rng(7)
+    s = np.array([0.02, 0.05, 0.1, 0.03, 0.3, 0.07])
+    ps = np.array([cochran_q(0.4 + s * rng.standard_normal(len(s)), 1.96 * s)[2] for _ in range(20000)])
+    assert abs(np.mean(ps < 0.05) - 0.05) < 4 * math.sqrt(0.05 * 0.95 / 20000)
+    assert np.mean(ps < CONSISTENCY_P) < CONSISTENCY_P + 4 * math.sqrt(CONSISTENCY_P / 20000)
