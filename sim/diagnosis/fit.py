@@ -47,7 +47,7 @@ from scipy.optimize import least_squares
 from .residuals import Evaluation, evaluate
 
 __all__ = ["CONSISTENCY_P", "Consistency", "Context", "FitResult", "build_spec", "cochran_q", "consistency",
-           "evaluate_values", "fit", "step_error"]
+           "evaluate_values", "fd_points", "fit", "step_error"]
 
 _BAD_RESIDUAL = 1e3
 _PROFILE_ROUNDS = 5
@@ -171,14 +171,7 @@ def fit(ctx: Context, base, hyps, starts, *, indices, dt, max_nfev: int = 12,
             return vector(evaluate_z([z])[0])
 
         def jac(z):
-            steps = []
-            for j, k in enumerate(knobs):
-                h = k.fd_step(z[j])
-                if z[j] + h > hi[j]:
-                    h = -h
-                zz = z.copy()
-                zz[j] += h
-                steps.append((zz, h))
+            steps = fd_points(knobs, z, hi)
             evs = evaluate_z([z] + [zz for zz, _ in steps])
             f0 = vector(evs[0])
             return np.column_stack([(vector(ev) - f0) / h for ev, (_, h) in zip(evs[1:], steps)])
@@ -199,6 +192,20 @@ def fit(ctx: Context, base, hyps, starts, *, indices, dt, max_nfev: int = 12,
     if intervals:
         _intervals(ctx, result, sol, knobs, lo, hi, indices, dt, jac, model_form or {})
     return result
+
+
+def fd_points(knobs, z, hi) -> list:
+    """The forward finite-difference points of a Jacobian at z: per knob j, (z + h_j e_j, h_j)
+    with h_j its fd_step, taken backwards where the forward point would pass the upper bound."""
+    out = []
+    for j, k in enumerate(knobs):
+        h = k.fd_step(z[j])
+        if z[j] + h > hi[j]:
+            h = -h
+        zz = z.copy()
+        zz[j] += h
+        out.append((zz, h))
+    return out
 
 
 def _scalar_polish(evaluate_z, sol, knob, lo, hi):
@@ -449,16 +456,9 @@ def consistency(ctx: Context, result: FitResult, *, indices, dt, model_form: dic
     lo = np.array([k.z_bounds[0] for k in knobs])
     hi = np.array([k.z_bounds[1] for k in knobs])
     z = np.array([k.to_z(v) for k, v in zip(knobs, result.values)])
-    zs = [z]
-    steps = []
-    for j, k in enumerate(knobs):
-        h = k.fd_step(z[j])
-        if z[j] + h > hi[j]:
-            h = -h
-        zz = z.copy()
-        zz[j] += h
-        zs.append(zz)
-        steps.append(h)
+    points = fd_points(knobs, z, hi)
+    zs = [z] + [zz for zz, _ in points]
+    steps = [h for _, h in points]
     evs = evaluate_values(ctx, result.spec_base, hyps, [[k.from_z(float(v)) for k, v in zip(knobs, zz)]
                                                         for zz in zs], indices=indices, dt=dt)
     if any(ev.failed for ev in evs):
