@@ -379,6 +379,8 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
                                    {h.knob.name: v for h, v in zip(final_fit.hypotheses, final_fit.values)}))
         chosen.pop()
         final_fit = None
+        if n_amb:       # the command-timing nuisance as the model now in force reads it
+            replayer.resolve_jumps(chosen[-1][0].fit.spec if chosen else nominal, dt)
         if chosen:
             info = chosen[-1][1]
             final, final_preds, final_eval = chosen[-1][0].fit.spec, info["after_preds"], info["after_all"]
