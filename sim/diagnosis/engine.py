@@ -302,6 +302,7 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
     base_fit, judge_base = nom_fit.score, nom_judge
     before_all, before_judge, before_features = ev_nom, nom_judge, features
     prior, stage_log, candidates, chosen = [], [], [], []
+    stage_priors = {}      # stage -> the combination it was screened on top of
     final, final_preds, final_eval, final_structure = nominal, preds, ev_nom, structure_nom
     for stage in range(MAX_EFFECTS):
         t_stage = time.perf_counter()
@@ -318,6 +319,7 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
 
         earlier = {c.new.key: c.fit.values[len(c.fit.hypotheses) - 1 - len(c.new.companions)]
                    for _, _, js in candidates for c in js}
+        stage_priors[stage] = prior
         screened, judged = run_stage(ctx, nominal, prior=prior, hyps=pool, fit_idx=fit_idx, judge_idx=judge_idx,
                                      quick=quick, stage=stage, base_fit_score=base_fit, base_judge=judge_base,
                                      dt=dt, rng=rng, earlier=earlier, on_refine=refining)
@@ -335,7 +337,7 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
         stage_all = evaluate(targets, stage_preds, compared)
         stage_structure = model_structure(targets, stage_all, stage_preds, compared)
         chosen.append((best, {"alternatives": alts, "before_all": before_all, "after_all": stage_all,
-                              "after_preds": stage_preds,
+                              "after_preds": stage_preds, "after_structure": stage_structure,
                               "before_features": before_features, "before_judge": before_judge, "stage": stage}))
         final, final_preds, final_eval, final_structure = best.fit.spec, stage_preds, stage_all, stage_structure
         if not stage_structure and not mismatch_findings(stage_all, targets):
@@ -384,7 +386,7 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
         if chosen:
             info = chosen[-1][1]
             final, final_preds, final_eval = chosen[-1][0].fit.spec, info["after_preds"], info["after_all"]
-            final_structure = model_structure(targets, final_eval, final_preds, compared)
+            final_structure = info["after_structure"]
         else:
             final, final_preds, final_eval, final_structure = nominal, preds, ev_nom, structure_nom
     if final_fit is not None:
@@ -409,7 +411,7 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
     test_before = ev_nom.subset(test_idx) if test_idx else None
     test_after = final_eval.subset(test_idx) if test_idx else None
     _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, structure_nom, targets,
-             test_before, test_after, held_idx, test_idx, final_fit, bool(sel_idx))
+             test_before, test_after, held_idx, test_idx, final_fit, bool(sel_idx), stage_priors)
     if not_backed:
         if not chosen:
             diag.verdict_note = ("no hypothesis of the vocabulary (nor two together) passes the selection rule and "
@@ -832,18 +834,15 @@ def _cannot_produce(structure, keys) -> str:
 
 
 def _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, structure_nom, targets,
-             test_before, test_after, held_idx, test_idx, final_fit=None, sel_idx_reported=True):
+             test_before, test_after, held_idx, test_idx, final_fit=None, sel_idx_reported=True, stage_priors=None):
+    stage_priors = stage_priors or {}
     chosen_keys = {h.key for c, _ in chosen for h in c.fit.hypotheses}
     alt_keys = {a.new.key for _, info in chosen for a in info["alternatives"]}
     rejected = []
     for stage, screened, judged in candidates:
-        if stage == 0:
-            on_top = ""
-        else:       # the stage before, as it was when this stage ran (it may since have been withdrawn)
-            own = {c.new.key for c in judged[:1]} | {k.key for c in judged[:1] for k in c.new.companions}
-            prior = [h.key for h in judged[0].fit.hypotheses if h.key not in own] if judged else \
-                ([h.key for h in chosen[stage - 1][0].fit.hypotheses] if stage - 1 < len(chosen) else [])
-            on_top = " (as a further effect, on top of " + " + ".join(prior) + ")" if prior else ""
+        # the stage before, as it was when this stage ran (it may since have been withdrawn)
+        prior = [h.key for h, _ in stage_priors.get(stage, ())]
+        on_top = " (as a further effect, on top of " + " + ".join(prior) + ")" if prior else ""
         judged_keys = set()
         for c in judged:
             new = c.new

@@ -248,13 +248,7 @@ def _intervals(ctx, result: FitResult, sol, knobs, lo, hi, indices, dt, jac, mod
     r = ev.vector(ctx.targets)
     n_par = len(knobs)
     JtJ = J.T @ J
-    meat = np.zeros((n_par, n_par))
-    for _, sl in ev.block_slices(ctx.targets):
-        rb, Jb = r[sl], J[sl]
-        if len(rb) == 0:
-            continue
-        v = float(np.mean(rb**2))
-        meat += _autocorr_time(rb) * v * (Jb.T @ Jb)
+    meat = _sandwich_meat(r, J, [sl for _, sl in ev.block_slices(ctx.targets)])
     try:
         bread = np.linalg.pinv(JtJ, rcond=1e-12)
     except np.linalg.LinAlgError:
@@ -315,16 +309,37 @@ def _model_form_halfwidth(ctx, ev, J, measured: dict) -> np.ndarray:
     the replay's own step error measured at the fitted values (`measured`). A value
     that cannot be told from its neighbours through model-form error is not claimed
     more precisely than that."""
-    from .noise import MODEL_FORM_FLOOR
-
-    allowance = 0.0
-    for (i, sig), b in ev.blocks.items():
-        w = ctx.targets[i].white[sig]
-        e = max(MODEL_FORM_FLOOR, measured.get((i, sig), 0.0))
-        allowance += (e**2) * w.signal_ms * b.weight**2
+    allowance = sum(_block_allowances(ctx, ev, measured).values())
     norms = np.sqrt(np.sum(J**2, axis=0))
     with np.errstate(divide="ignore"):
         return np.where(norms > 0, math.sqrt(allowance) / norms, np.inf)
+
+
+def _sandwich_meat(r: np.ndarray, J: np.ndarray, slices) -> np.ndarray:
+    """The sandwich's meat over the comparison blocks `slices`: sum_b tau_b v_b J_b^T J_b
+    (v_b the residual's variance per sample, tau_b its integrated autocorrelation time)."""
+    meat = np.zeros((J.shape[1], J.shape[1]))
+    for sl in slices:
+        rb, Jb = r[sl], J[sl]
+        if len(rb) == 0:
+            continue
+        v = float(np.mean(rb**2))
+        meat += _autocorr_time(rb) * v * (Jb.T @ Jb)
+    return meat
+
+
+def _block_allowances(ctx, ev, measured: dict) -> dict:
+    """{(recording, signal): c_b}, c_b = (e_b^2 ms_signal) w_b^2 the cost a model-form error of
+    relative size e_b adds to block b (e_b: the certified accuracy, or the measured step
+    error where that is larger; _model_form_halfwidth)."""
+    from .noise import MODEL_FORM_FLOOR
+
+    out = {}
+    for (i, sig), b in ev.blocks.items():
+        w = ctx.targets[i].white[sig]
+        e = max(MODEL_FORM_FLOOR, measured.get((i, sig), 0.0))
+        out[i, sig] = (e**2) * w.signal_ms * b.weight**2
+    return out
 
 
 def step_error(ctx: Context, spec, *, indices, dt) -> dict:
@@ -448,8 +463,6 @@ def consistency(ctx: Context, result: FitResult, *, indices, dt, model_form: dic
     is not in the upper CONSISTENCY_P tail of chi-square with (n - 1) degrees of
     freedom (Cochran's Q; n the recordings that carry information). Returns [] when
     the rollouts fail or fewer than two recordings are informative."""
-    from .noise import MODEL_FORM_FLOOR
-
     indices = list(indices)
     hyps = list(result.hypotheses)
     knobs = [h.knob for h in hyps]
@@ -465,16 +478,13 @@ def consistency(ctx: Context, result: FitResult, *, indices, dt, model_form: dic
         return []
     r = evs[0].vector(ctx.targets)
     J = np.column_stack([(ev.vector(ctx.targets) - r) / h for ev, h in zip(evs[1:], steps)])
-    measured = model_form or {}
     rows: dict = {}
     allowance: dict = {}
     for key, sl in evs[0].block_slices(ctx.targets):
         i = key[1] if key[0] == "hf" else key[0]
         rows.setdefault(i, []).append(sl)
-    for (i, sig), b in evs[0].blocks.items():
-        w = ctx.targets[i].white[sig]
-        e = max(MODEL_FORM_FLOOR, measured.get((i, sig), 0.0))
-        allowance[i] = allowance.get(i, 0.0) + (e**2) * w.signal_ms * b.weight**2
+    for (i, _), c in _block_allowances(ctx, evs[0], model_form or {}).items():
+        allowance[i] = allowance.get(i, 0.0) + c
     rough = np.array(result.profile_jitter_z or [0.0] * len(knobs), dtype=float) / 1.96
     per_knob = [[] for _ in knobs]
     for i, sls in rows.items():
@@ -485,12 +495,7 @@ def consistency(ctx: Context, result: FitResult, *, indices, dt, model_form: dic
             continue
         bread = np.linalg.pinv(JtJ, rcond=1e-12)
         dz = -bread @ (Ji.T @ ri)
-        meat = np.zeros_like(JtJ)
-        for sl in sls:
-            rb, Jb = r[sl], J[sl]
-            if len(rb):
-                meat += _autocorr_time(rb) * float(np.mean(rb**2)) * (Jb.T @ Jb)
-        cov = bread @ meat @ bread
+        cov = bread @ _sandwich_meat(r, J, sls) @ bread
         norms = np.sqrt(np.sum(Ji**2, axis=0))
         mf = np.where(norms > 0, math.sqrt(allowance.get(i, 0.0)) / np.maximum(norms, 1e-300), np.inf)
         for j in range(len(knobs)):
