@@ -347,7 +347,7 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
         before_all, before_judge = stage_all, best.heldout_eval
         before_features = block_features(targets, stage_all, stage_preds, indices=compared, params=params)
     timing["stages_s"] = stage_log
-    final_fit, not_backed = None, []
+    final_fit, not_backed, withdrawn = None, [], {}     # withdrawn: (key, stage) -> the rule, in words
     while chosen:
         # the chosen combination refitted on the fit and selection splits together (the values
         # and intervals reported); the test split still takes no part
@@ -364,6 +364,7 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
                 # effect once noise, roughness and the model-form allowance are counted
                 why = (f"passed the selection rule, but its 95 % interval {null} includes no effect (noise, fit "
                        f"roughness and the model-form allowance counted): not claimed")
+                rule = "its interval includes no effect"
             else:
                 pooled, single, where = _effect_size(ctx, nominal, final_fit, last.new, compared, dt)
                 if pooled < SET_TOLERANCE and single < RECORDING_TOLERANCE:
@@ -374,8 +375,10 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
                            f"(at most {100 * single:.2f} % on one recording, {where}), less than a mismatch "
                            f"({100 * SET_TOLERANCE:.2f} % over the set, {100 * RECORDING_TOLERANCE:.0f} % on one "
                            f"recording): model-form error can do as much; not claimed")
+                    rule = "it changes the set by less than a mismatch"
         if why is None:
             break
+        withdrawn[last.new.key, chosen[-1][1]["stage"] + 1] = rule
         not_backed.append(Rejected(last.new.key, last.new.kind, last.new.name, why,
                                    chosen[-1][1]["stage"] + 1,
                                    {h.knob.name: v for h, v in zip(final_fit.hypotheses, final_fit.values)}))
@@ -417,12 +420,12 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
             diag.verdict_note = ("no hypothesis of the vocabulary (nor two together) passes the selection rule and "
                                  "is backed by its interval and its size (see rejected); the structure left in the "
                                  "residual is listed in `remaining`")
-        gone = {(r.hypothesis, r.stage) for r in not_backed}
-        diag.rejected = not_backed + [r for r in diag.rejected if (r.hypothesis, r.stage) not in gone]
+        diag.rejected = not_backed + [r for r in diag.rejected if (r.hypothesis, r.stage) not in withdrawn]
         for t in diag.hypotheses:
-            if t["accepted"] and any(t["hypothesis"].endswith(r.hypothesis) and t["stage"] == r.stage
-                                     for r in not_backed):
-                t["why"] += "; not claimed: its interval includes no effect"
+            rule = next((w for (key, stage), w in withdrawn.items()
+                         if t["accepted"] and t["hypothesis"].endswith(key) and t["stage"] == stage), None)
+            if rule is not None:
+                t["why"] += "; not claimed: " + rule
     diag.scores = {"nominal_fit": rounded(nom_fit.score), "nominal_selection": rounded(nom_judge.score)}
     if test_before is not None:
         diag.scores["nominal_test"] = rounded(test_before.score)
