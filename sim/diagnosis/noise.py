@@ -186,8 +186,9 @@ class NoiseSpectrum:
     @functools.cached_property
     def low_slope(self) -> float:
         """The log-log slope -d ln S / d ln f of the lowest LOW_SLOPE_NODES densities within
-        LOW_SLOPE_SPAN of the lowest (a local slope; 0 when fewer than two), in [0, 2]: how the spectrum continues below its lowest node (0: flat; 1: 1/f; 2: a
-        random walk, the reddest a sensor's drift is taken to be)."""
+        LOW_SLOPE_SPAN of the lowest (a local slope; 0 when fewer than two), in [0, 2]: how
+        the spectrum continues below its lowest node (0: flat; 1: 1/f; 2: a random walk, the
+        reddest a sensor's drift is taken to be)."""
         near = self.freqs <= LOW_SLOPE_SPAN * float(self.freqs[0])
         k = min(LOW_SLOPE_NODES, int(np.count_nonzero(near)))
         if k < 2 or float(self.freqs[0]) <= 1e-3:
@@ -198,6 +199,14 @@ class NoiseSpectrum:
             return 0.0
         return float(np.clip(-np.polyfit(lf, ld, 1)[0], 0.0, 2.0))
 
+    def nodes_at(self, f) -> np.ndarray:
+        """The nodes' density alone at f: log-log interpolation between them, flat beyond them
+        (no low-end slope, replay term or quantization floor)."""
+        f = np.asarray(f, dtype=float)
+        lf = np.log(np.maximum(self.freqs, 1e-9))
+        ld = np.log(np.maximum(self.density, 1e-300))
+        return np.exp(np.interp(np.log(np.maximum(f, 1e-9)), lf, ld))
+
     def at(self, f) -> np.ndarray:
         """S(f): log-log interpolation between the nodes; above the highest node flat; below
         the lowest node f0 (the centre of the lowest smoothing band), down to the lowest
@@ -207,9 +216,7 @@ class NoiseSpectrum:
         spectrum read flat there would understate the noise of slow misfits (plateau
         levels, the lowest octave), and a control would be told of structure that is noise."""
         f = np.asarray(f, dtype=float)
-        lf = np.log(np.maximum(self.freqs, 1e-9))
-        ld = np.log(np.maximum(self.density, 1e-300))
-        out = np.exp(np.interp(np.log(np.maximum(f, 1e-9)), lf, ld))
+        out = self.nodes_at(f)
         slope = self.low_slope
         if slope > 0 and 0.0 < self.resolved_hz < float(self.freqs[0]):
             f0 = float(self.freqs[0])
@@ -366,7 +373,7 @@ def with_input_noise(own: NoiseSpectrum, input_noise: NoiseSpectrum, gain: float
     hi = 0.5 * own.sample_rate_hz
     f = np.unique(np.concatenate([own.freqs[(own.freqs >= lo) & (own.freqs <= hi)],
                                   np.geomspace(lo, hi, 64)]))
-    base = np.exp(np.interp(np.log(f), np.log(np.maximum(own.freqs, 1e-9)), np.log(np.maximum(own.density, 1e-300))))
+    base = own.nodes_at(f)
     added = gain**2 * input_noise.at(f) / (1.0 + (2 * np.pi * f * tau) ** 2)
     band_dof = tuple(float(min(own.dof_at(fi), input_noise.dof_at(fi))) for fi in f)
     return NoiseSpectrum(f, base + added, own.sample_rate_hz, own.source + ", with the imposed theta's sensor noise",
