@@ -46,8 +46,8 @@ def configure_parser(p) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the extra fit starts")
     p.add_argument("--quick", action="store_true", help="coarser screening grids and shorter fits")
     p.add_argument("--discover", action="store_true",
-                   help="run the discovery stage (terms outside the vocabulary, docs/physics.md 12) even when the "
-                        "vocabulary explains the set; it runs anyway when a real mismatch remains")
+                   help="run the discovery stage (terms outside the vocabulary, docs/physics.md 12) also on a set "
+                        "without mismatch; it runs anyway on every set with one, also when the vocabulary explains it")
     add_progress_argument(p)
 
 

@@ -210,9 +210,10 @@ def diagnose(directory, *, params_file=None, seed: int = 0, quick: bool = False,
     """Diagnose the recording set in `directory` (see the module docstring).
 
     `only` restricts the vocabulary to the given hypothesis keys (tests, studies).
-    `discover` (docs/physics.md 12): None runs the discovery stage when the vocabulary
-    leaves a structured residual (a non-empty `remaining`, or an unexplained mismatch),
-    True also when the vocabulary explains the set, False never."""
+    `discover` (docs/physics.md 12): None or True runs the discovery stage whenever there
+    is a mismatch, also when the vocabulary explains the set (a law outside the
+    vocabulary that fits as well makes that explanation explicitly partial:
+    `_law_alternative`); False never."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         return _diagnose(directory, params_file, seed, quick, progress, only, discover)
@@ -432,9 +433,10 @@ def _diagnose(directory, params_file, seed, quick, show, only, discover) -> Outc
         diag.scores["final_test"] = rounded(test_after.score)
 
     # ------------------------------------------------------------------ beyond the vocabulary
-    if discover or (discover is None and (diag.remaining or diag.verdict == "unexplained")):
+    if discover is not False:       # a mismatch: the verdict is explained or unexplained here
         t_dis = time.perf_counter()
-        found = _discovery(diag, ctx, splits, nominal, chosen, hyps, ev_nom, nom_judge, quick, bar)
+        found = _discovery(diag, ctx, splits, nominal, chosen, hyps, ev_nom, nom_judge, quick, bar,
+                           dict(zip(compared, outcome.final_preds)))
         if found is not None:
             outcome.final, outcome.final_preds, outcome.final_eval = found
             if test_idx:
@@ -501,11 +503,18 @@ def _effect_size(ctx, nominal, final_fit, hyp, indices, dt) -> tuple[float, floa
     keep = [(h, v) for h, v in zip(final_fit.hypotheses, final_fit.values) if h.key not in own]
     without = build_spec(nominal, [h for h, _ in keep], [v for _, v in keep])
     a, b = ctx.replayer.predict([final_fit.spec, without], list(indices), dt)
+    return _prediction_difference(ctx.targets, list(indices), a, b)
+
+
+def _prediction_difference(targets, indices, a, b) -> tuple[float, float, str]:
+    """Two models' predictions `a`, `b` (aligned with `indices`) apart, band-limited and
+    offset-free as every comparison is: (NRMSE pooled over the set, the largest signal's;
+    the largest single recording's; where that one is)."""
     best, where, num, den = 0.0, "", {}, {}
     for i, pa, pb in zip(indices, a, b):
         if pa is None or pb is None:
             return math.inf, math.inf, "a replay failed"
-        tg = ctx.targets[i]
+        tg = targets[i]
         for sig in tg.signals:
             d = tg.band.apply(tg.to_grid(np.interp(tg.t, pa.t, getattr(pa, sig))
                                          - np.interp(tg.t, pb.t, getattr(pb, sig))))
@@ -543,7 +552,7 @@ def _vocabulary_parameters(chosen) -> int:
     return len(chosen[-1][0].fit.hypotheses) if chosen else 0
 
 
-def _discovery(diag, ctx, splits, nominal, chosen, hyps, ev_nom, nom_judge, quick, bar):
+def _discovery(diag, ctx, splits, nominal, chosen, hyps, ev_nom, nom_judge, quick, bar, vocabulary_preds):
     """The discovery stage (docs/physics.md 12, sim/discovery) after the vocabulary's verdict.
 
     It runs on the nominal model and, when the vocabulary chose effects and the nominal
@@ -608,6 +617,8 @@ def _discovery(diag, ctx, splits, nominal, chosen, hyps, ev_nom, nom_judge, quic
                                f"{PENALTY_PER_PARAMETER} per parameter {own:.3g} vs {vocabulary_score:.3g}; "
                                f"replacing it takes {PENALTY_PER_PARAMETER} more): listed as a candidate, "
                                f"not claimed")
+            _law_alternative(diag, ctx, disc, entries, chosen, own, vocabulary_score, nom_judge.score,
+                             vocabulary_preds)
             return None
     if diag.verdict == "explained" and chosen:
         if vocabulary_score <= own:
@@ -652,6 +663,54 @@ def _discovery(diag, ctx, splits, nominal, chosen, hyps, ev_nom, nom_judge, quic
     diag.explanation, diag.partial_explanation = vocabulary + entries, []
     diag.remaining = structure
     return disc.spec, disc.final_preds, fin["all"]
+
+
+def _law_alternative(diag, ctx, disc, entries, chosen, own, vocabulary_score, nominal_score, vocabulary_preds):
+    """When a law outside the vocabulary explains the set as well as the vocabulary's
+    accepted explanation, that explanation is not the whole story: a `remaining` entry
+    (kind "law form") says so, and the verdict is explicitly partial.
+
+    "As well": on the selection split, with PENALTY_PER_PARAMETER per fitted parameter on
+    both sides, the discovered model's score is not above the vocabulary's (the data do not
+    prefer the named term), and the discovered law is not linear in a valve variable (a
+    linear term re-weights the linear model that the vocabulary's recalibrations already
+    span: a chamber inflow ~ x' is the bridge's flow gain, C_d, under another name). It is
+    not claimed: replacing named physics takes one more parameter's worth (`_discovery`).
+    A named effect or recalibration
+    is the whole story only if no other law at the place it acts fits as well; when one
+    does (a viscous B_r against a quadratic windage, on recordings whose speeds are all
+    alike), the recordings cannot tell which law the valve follows, and saying only the
+    vocabulary's name would claim what they do not show. The two models' difference over
+    the set (band-limited, offset-free) is the entry's size."""
+    if diag.verdict != "explained" or not chosen or not entries or own > vocabulary_score:
+        return
+    if all(e.term_kind == "linear" for e in entries):
+        return          # a term linear in a valve variable re-weights the linear model the vocabulary's
+        #                 recalibrations already span (a chamber inflow ~ x' is the flow gain): not another law
+    idx = [i for i in disc.indices if i in vocabulary_preds]
+    pos = {i: k for k, i in enumerate(disc.indices)}
+    pooled, largest, where = _prediction_difference(ctx.targets, idx, [vocabulary_preds[i] for i in idx],
+                                                    [disc.final_preds[pos[i]] for i in idx])
+    named = " + ".join(best.key for best, _ in chosen)
+    law = "; ".join(f"{e.term} at the {e.port.replace('_', ' ')} ({e.words})" for e in entries)
+    words = (f"a law outside the vocabulary, {law} (discovered, not claimed), explains the set as well as "
+             f"{named}: selection score {own:.3g} against {vocabulary_score:.3g}, with {PENALTY_PER_PARAMETER} per "
+             f"fitted parameter; the two models differ by {pooled:.2%} NRMSE over the set (at most {largest:.2%}, "
+             f"{where}), so these recordings do not tell which law the valve follows, and {named} may stand in "
+             f"for it")
+    labels = tuple(ctx.targets[i].info.label for i in idx)
+    names = tuple(ctx.targets[i].info.name for i in idx)
+    diag.remaining = list(diag.remaining) + [Structure("theta+x", "law form", names, labels, (math.nan, math.nan),
+                                                       words, float(pooled), 0.0, 0.0,
+                                                       tuple({"term": e.term, "port": e.port, "params":
+                                                              {k: rounded(v) for k, v in e.params.items()}}
+                                                             for e in entries))]
+    note = diag.verdict_note
+    diag.verdict_note = ("" if note.startswith("partial") else "partial: ") + note + (
+        "; but a law outside the vocabulary fits as well (see remaining, kind 'law form')")
+    disc_summary = diag.discovery
+    if isinstance(disc_summary, dict):
+        disc_summary["as_good_as_vocabulary"] = True
 
 
 def _command_timing(recs, replayer, ambiguous, indices) -> dict:
@@ -795,6 +854,34 @@ def _combined(ev) -> float | None:
     return ev.combined_nrmse() if ev is not None and ev.blocks else None
 
 
+def _set_excess(findings, structure, ev, targets) -> list:
+    """`excess` entries for a mismatch finding over the whole set that no entry of
+    `structure` places (a residual above the set's tolerance spread so thin that no
+    recording, band, harmonic or stretch of time exceeds its own): a finding is never
+    left without its place in `remaining` (structure.model_structure does this for a
+    single recording's)."""
+    placed = {s.signal for s in structure}
+    idx = sorted({i for i, _ in ev.blocks})
+    names = tuple(targets[i].info.name for i in idx)
+    labels = tuple(targets[i].info.label for i in idx)
+    out = []
+    for f in findings:
+        sig = f["signal"]
+        if f["scope"] != "whole set" or sig in placed:
+            continue
+        placed.add(sig)
+        where = "above the comparison band" if f.get("band") else "in the comparison band"
+        noise = f.get("noise_nrmse")
+        against = f" against {noise:.2%} of noise" if noise is not None else ""
+        words = (f"{sig}: residual {where} above noise and the set's tolerance ({f['tolerance']:.2%}) pooled over "
+                 f"the set, {f['excess_nrmse']:.2%} excess NRMSE{against}, though no single recording, band, "
+                 f"harmonic or stretch of time stands out")
+        cutoff = targets[idx[0]].band.cutoff_hz if idx else math.nan
+        out.append(Structure(sig, "excess", names, labels, (0.0, cutoff), words, float(f["excess_nrmse"]),
+                             float(noise or 0.0), float(f.get("z") or 0.0)))
+    return out
+
+
 def _consistency_json(c, recs, infos) -> dict:
     return {"parameter": c.knob.name, "unit": c.knob.unit, "q": rounded(c.q), "dof": c.dof, "p": rounded(c.p),
             "consistent": c.consistent,
@@ -893,7 +980,7 @@ def _verdict(diag, chosen, candidates, nom_judge, final_eval, final_structure, s
     test_words = "" if test_before is None else (
         f"; test split (no part in any choice) score {test_before.score:.3g} -> {test_after.score:.3g}")
     keys = {c.new.key for c, _ in chosen}
-    remaining_list = list(final_structure)
+    remaining_list = list(final_structure) + _set_excess(final_findings, final_structure, final_eval, targets)
     for k, s in enumerate(remaining_list):
         extra = _cannot_produce(s, keys)
         if extra:

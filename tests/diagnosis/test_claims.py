@@ -106,3 +106,64 @@ def test_cochran_q_holds_its_size_on_agreeing_estimates():
     ps = np.array([cochran_q(0.4 + s * rng.standard_normal(len(s)), 1.96 * s)[2] for _ in range(20000)])
     assert abs(np.mean(ps < 0.05) - 0.05) < 4 * math.sqrt(0.05 * 0.95 / 20000)
     assert np.mean(ps < CONSISTENCY_P) < CONSISTENCY_P + 4 * math.sqrt(CONSISTENCY_P / 20000)
+
+
+# ------------------------------------------------------------------ a law outside the vocabulary as good
+def _law_case(verdict="explained", kinds=("signed_square",), own=1.7, vocabulary=1.9, offset=0.01):
+    """A vocabulary explanation (B_r) and a discovered model whose predictions differ from it by
+    a constant-amplitude sine of relative size `offset` on x (pooled NRMSE `offset` exactly)."""
+    from valve2d.sim.diagnosis.engine import _law_alternative
+
+    f, amp = 200.0, 1e-4
+    t = np.arange(0.0, 0.2, 1e-4)
+    tg = _target(10000.0, f, amp)
+    tg.info.name = "run_01"
+    voc = SimpleNamespace(t=t, x=amp * np.sin(2 * math.pi * f * t), theta=np.zeros_like(t))
+    dis = SimpleNamespace(t=t, x=voc.x + offset * amp * np.sin(2 * math.pi * 2 * f * t), theta=np.zeros_like(t))
+    entries = [SimpleNamespace(term_kind=k, term="theta'*|theta'|", port="spool_torque",
+                               words="a torque on the spool rotation", params={"coefficient": -5e-6}) for k in kinds]
+    diag = SimpleNamespace(verdict=verdict, verdict_note="the final model leaves no structure", remaining=[],
+                           discovery={})
+    disc = SimpleNamespace(indices=[0], final_preds=[dis])
+    chosen = [(SimpleNamespace(key="recalibration:B_r"), {})]
+    ctx = SimpleNamespace(targets=[tg])
+    _law_alternative(diag, ctx, disc, entries, chosen, own, vocabulary, 11.8, {0: voc})
+    return diag
+
+
+def test_an_outside_law_as_good_as_the_named_term_makes_it_partial():
+    diag = _law_case()
+    [entry] = diag.remaining
+    assert entry.kind == "law form" and entry.recordings == ("run_01",)
+    assert entry.size_nrmse == pytest.approx(0.01, rel=0.02)          # the two models' difference over the set
+    assert "theta'*|theta'|" in entry.signature and "recalibration:B_r may stand in" in entry.signature
+    assert diag.verdict_note.startswith("partial") and diag.discovery["as_good_as_vocabulary"]
+
+
+@pytest.mark.parametrize("change", [
+    {"own": 2.0, "vocabulary": 1.9},      # the data prefer the named term
+    {"kinds": ("linear",)},               # a linear term re-weights the linear model: the vocabulary's span
+    {"verdict": "unexplained"},           # nothing named to qualify
+])
+def test_no_law_form_entry_when_the_named_term_is_not_matched(change):
+    diag = _law_case(**change)
+    assert diag.remaining == [] and not diag.verdict_note.startswith("partial")
+
+
+# ------------------------------------------------------------------ a set-wide excess is never silent
+def test_a_set_wide_finding_no_entry_places_gets_an_excess_entry():
+    from valve2d.sim.diagnosis.engine import _set_excess
+    from valve2d.sim.diagnosis.structure import Structure
+
+    tg = _target(10000.0, 200.0, 1e-4)
+    tg.info.name = "run_01"
+    ev = SimpleNamespace(blocks={(0, "theta"): None, (0, "x"): None})
+    findings = [{"scope": "whole set", "signal": "theta", "excess_nrmse": 0.009, "noise_nrmse": 0.004, "z": 9.0,
+                 "tolerance": 0.0075}]
+    [entry] = _set_excess(findings, [], ev, [tg])
+    assert entry.kind == "excess" and entry.signal == "theta" and entry.size_nrmse == 0.009
+    assert "0.90% excess NRMSE against 0.40% of noise" in entry.signature
+    placed = [Structure("theta", "band", ("run_01",), ("sine",), (90.0, 180.0), "", 0.01, 0.002, 5.0)]
+    assert _set_excess(findings, placed, ev, [tg]) == []             # already placed by an entry of its signal
+    one = [dict(findings[0], scope="run_01")]
+    assert _set_excess(one, [], ev, [tg]) == []                       # a recording's: model_structure's own
