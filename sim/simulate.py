@@ -167,6 +167,8 @@ class Stepping:
         self.max_schedules = int(max_schedules)
         self._drives: OrderedDict = OrderedDict()
         self._schedules: OrderedDict = OrderedDict()     # schedule_key -> (command, FieldSchedule)
+        self._batches: OrderedDict = OrderedDict()       # (n_steps, nu, width, drive ids) -> (drives, control)
+        self._batch_bytes = 0
         self._bytes = 0
         self._pools: dict = {}
         self._finalizer = weakref.finalize(self, _close_pools, self._pools)
@@ -184,13 +186,12 @@ class Stepping:
         return cls.schedule_key(run, p, h) + (n_steps, p.Z, int(setup.numerics["substeps"]),
                                               float(setup.numerics["tau_e"]))
 
-    def drive(self, run: Run, setup, n_steps: int, h: float, out: np.ndarray) -> _Drive:
-        """The run's drive (computed on a miss), its inputs written into `out`."""
+    def drive(self, run: Run, setup, n_steps: int, h: float, width: int) -> _Drive:
+        """The run's drive (computed on a miss; `width`: the MJCF's nuserdata)."""
         key = self.key(run, setup, n_steps, h)
         hit = self._drives.get(key)
         if hit is not None and hit.command is run.command:
             self._drives.move_to_end(key)
-            out[:, :hit.inputs.shape[1]] = hit.inputs
             return hit
         schedule = None
         if run.experiment != "valve":
@@ -204,11 +205,34 @@ class Stepping:
                 self._schedules[skey] = (run.command, schedule)
                 while len(self._schedules) > self.max_schedules:
                     self._schedules.popitem(last=False)
+        out = np.zeros((n_steps, width))
         _, schedule = _controls(run, setup, n_steps, h, out=out, schedule=schedule)
         used = 2 + 2 * int(setup.numerics["substeps"])
         entry = _Drive(run.command, out[:, :used].copy(), schedule)
         self._store(key, entry)
         return entry
+
+    def controls(self, members: list, n_steps: int, nu: int, width: int) -> tuple[np.ndarray, list]:
+        """The rollout's control array of one group of runs (members: (run, setup, h)), zeros
+        for ctrl then each run's drive inputs, and the drives. The array of the same drives in
+        the same order is kept and handed out again (read-only): a fit replays the same
+        recordings batch after batch."""
+        drives = [self.drive(run, setup, n_steps, h, width) for run, setup, h in members]
+        key = (n_steps, nu, width) + tuple(id(d) for d in drives)   # the entry holds the drives: ids stay theirs
+        hit = self._batches.get(key)
+        if hit is not None and all(a is b for a, b in zip(hit[0], drives)):
+            self._batches.move_to_end(key)
+            return hit[1], drives
+        control = np.zeros((len(drives), n_steps, nu + width))
+        for k, d in enumerate(drives):
+            control[k, :, nu:nu + d.inputs.shape[1]] = d.inputs
+        control.flags.writeable = False
+        self._batches[key] = (tuple(drives), control)
+        self._batch_bytes += control.nbytes
+        while self._batch_bytes > self.max_bytes // 2 and len(self._batches) > 1:
+            _, (_, old) = self._batches.popitem(last=False)
+            self._batch_bytes -= old.nbytes
+        return control, drives
 
     def _store(self, key, entry: _Drive) -> None:
         old = self._drives.pop(key, None)
@@ -241,9 +265,12 @@ def _close_pools(pools: dict) -> None:
 
 
 def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None,
-                   stepping: Stepping | None = None) -> list[SimulationResult]:
+                   stepping: Stepping | None = None, trace_only: bool = False) -> list[SimulationResult]:
     """Simulate many runs, batched on MuJoCo's rollout thread pool. `stepping` (optional)
-    keeps the runs' drive inputs and the thread pool for later calls (Stepping)."""
+    keeps the runs' drive inputs and the thread pool for later calls (Stepping).
+    `trace_only`: each result holds only t, theta_true, x_true, slips and dt (the other
+    fields None), what a caller that applies its own sensor model reads (the diagnosis's
+    replay); the rest of the state is not read out."""
     if not runs:
         raise Valve2dError("nothing to simulate: empty list of runs")
     nthread = nthread or min(len(runs), os.cpu_count() or 1)
@@ -272,14 +299,16 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None,
         datas = scratch_data(models[0], min(nthread, len(members)))
         init = np.stack([initial_state(prepared[i][1], prepared[i][5]) for i in members])
         nu = models[0].nu
-        control = np.zeros((len(members), n_steps, nu + models[0].nuserdata))
-        drives = [None] * len(members)
-        for k, i in enumerate(members):
-            run, m, setup = prepared[i][:3]
-            if stepping is None:
+        if stepping is None:
+            control = np.zeros((len(members), n_steps, nu + models[0].nuserdata))
+            drives = [None] * len(members)
+            for k, i in enumerate(members):
+                run, m, setup = prepared[i][:3]
                 prepared[i][3] = _controls(run, setup, n_steps, m.opt.timestep, out=control[k, :, nu:])[1]
-            else:
-                drives[k] = stepping.drive(run, setup, n_steps, m.opt.timestep, control[k, :, nu:])
+        else:
+            control, drives = stepping.controls([(prepared[i][0], prepared[i][2], prepared[i][1].opt.timestep)
+                                                 for i in members], n_steps, nu, models[0].nuserdata)
+            for k, i in enumerate(members):
                 prepared[i][3] = drives[k].schedule
         threads = len(datas) if len(datas) > 1 else 0
         with _profiling_timers_off(), contextlib.ExitStack() as stack:
@@ -291,7 +320,7 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None,
         del control
         off = state_offsets(models[0])
         for k, i in enumerate(members):
-            results[i] = _result(prepared[i], init[k], state[k], off, layout, drives[k])
+            results[i] = _result(prepared[i], init[k], state[k], off, layout, drives[k], trace_only)
             if progress is not None:
                 progress.update(1)
     if stepping is not None:
@@ -359,14 +388,17 @@ def _check_rest_command(run: Run) -> None:
                            f"{stroke:g} rad")
 
 
-def _result(item, init, states, off, layout, drive: _Drive | None = None) -> SimulationResult:
+def _result(item, init, states, off, layout, drive: _Drive | None = None, trace_only: bool = False
+            ) -> SimulationResult:
     run, m, setup, schedule, n_steps, rest = item
     h = m.opt.timestep
     t = np.arange(n_steps + 1) * h
-    cavitation = setup.numerics["cavitation"] > 0.5
+    cavitation = setup.numerics["cavitation"] > 0.5 and not trace_only
     qa = {name: off["qpos"] + m.joint(name).qposadr[0] for name in ("rotor", "spool_rotation", "spool_slide")}
     at = {"x_true": qa["spool_slide"], "unstable": off["plugin"] + layout["unstable"],
-          "theta_true": qa["spool_rotation"], "rotor": qa["rotor"], "slips": off["plugin"] + layout["slips"]}
+          "theta_true": qa["spool_rotation"], "slips": off["plugin"] + layout["slips"]}
+    if not trace_only:
+        at["rotor"] = qa["rotor"]
     if cavitation:
         at["cavity_volume"] = off["plugin"] + layout["cavity_volume"]
     # the state's columns over t_0 (the initial state) ... t_n, gathered in one pass
@@ -390,6 +422,12 @@ def _result(item, init, states, off, layout, drive: _Drive | None = None) -> Sim
         raise NumericalInstability(
             f"numerically unstable run{(' ' + run.label) if run.label else ''}: the state blew up at "
             f"t = {t_bad:.6g} s with dt = {h:g} s; use a smaller --dt")
+    if trace_only:
+        theta_true = _command_side(drive, "u", lambda: run.command(t)) if run.experiment == "valve" \
+            else column["theta_true"]
+        return SimulationResult(run=run, t=t, u=None, theta=None, x=None, theta_true=theta_true, x_true=x_true,
+                                field_angle=None, command_angle=None, rotor_angle=None, chamber_pressure=None,
+                                slips=column["slips"], dt=h)
     if run.experiment == "valve":
         theta_true = _command_side(drive, "u", lambda: run.command(t))
         u = theta_true

@@ -76,12 +76,12 @@ def discriminate(spec_a, spec_b, *, noise_sigma: dict, sample_rate_hz: float, qu
             leads.append(lead)
     progress = replayer.progress if replayer else None
     try:
-        results = simulate_batch(runs, progress=progress)
+        results = simulate_batch(runs, progress=progress, trace_only=True)
     except (NumericalInstability, Valve2dError):   # one blew up: retry pair by pair
         results = []
         for k in range(0, len(runs), 2):
             try:
-                results.extend(simulate_batch(runs[k:k + 2], progress=progress))
+                results.extend(simulate_batch(runs[k:k + 2], progress=progress, trace_only=True))
             except (NumericalInstability, Valve2dError):
                 results.extend([None, None])
     if replayer is not None:

@@ -315,7 +315,13 @@ class Prediction:
 
 
 def measure_signal(t: np.ndarray, y: np.ndarray, s: dict) -> np.ndarray:
-    """y through the sensor model s (sim/measurement.py's law; low-pass where supported)."""
+    """y through the sensor model s (sim/measurement.py's law; low-pass where supported).
+    Without a sensor effect (no delay, unit gain, no low-pass) that is y itself, handed out
+    as a read-only view (the replay's cached trace: 1.0 * y is y, bit for bit)."""
+    if s["tau"] == 0.0 and s["k"] == 1.0 and s["f"] == 0.0:
+        view = y.view()
+        view.flags.writeable = False
+        return view
     kwargs = {}
     if s["f"] > 0 and "corner" in inspect.signature(measured).parameters:
         kwargs["corner"] = s["f"]
@@ -489,7 +495,7 @@ class Replayer:
     def _simulate(self, todo: OrderedDict) -> None:
         items = list(todo.items())
         prepared = [self.run_for(i, spec, dt) for _, (i, spec, dt) in items]
-        results = self._bisect([run for run, _ in prepared])
+        results = self._bisect([run for run, _ in prepared], trace_only=True)
         for (key, _), (run, lead), res in zip(items, prepared, results):
             self.rollouts += 1
             self.steps += int(round(run.duration / run.dt))
@@ -502,15 +508,15 @@ class Replayer:
             slips = int(res.slips[-1] - res.slips[k0])
             self._cache[key] = Trace(t, res.theta_true[k0:], res.x_true[k0:], slips, res.dt)
 
-    def _bisect(self, runs):
+    def _bisect(self, runs, trace_only: bool = False):
         """simulate_batch raises for the whole batch when one run blows up: retry halves."""
         try:
-            return simulate_batch(runs, progress=self.progress, stepping=self._stepping)
+            return simulate_batch(runs, progress=self.progress, stepping=self._stepping, trace_only=trace_only)
         except (NumericalInstability, Valve2dError):
             if len(runs) == 1:
                 return [None]
             half = len(runs) // 2
-            return self._bisect(runs[:half]) + self._bisect(runs[half:])
+            return self._bisect(runs[:half], trace_only) + self._bisect(runs[half:], trace_only)
 
     def _trim(self) -> None:
         while len(self._cache) > _CACHE_ENTRIES:
