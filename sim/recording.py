@@ -123,6 +123,11 @@ def _table(path: Path, text: str) -> tuple[list[str], list[list[str]]]:
 
 def _column(path: Path, rows: list[list[str]], k: int, name: str, width: int, strict: bool):
     """Column k as floats; `strict`: a non-number is an error, else the column is dropped (None)."""
+    if all(len(row) == width for row in rows):
+        try:        # float() strips the whitespace str.strip() does: the same values as the loop below
+            return np.fromiter((float(row[k]) for row in rows), dtype=float, count=len(rows))
+        except (ValueError, OverflowError):
+            pass    # the loop below finds the row and says what it is
     values = np.empty(len(rows))
     for r, row in enumerate(rows):
         if len(row) != width:

@@ -20,6 +20,7 @@ simulation is interpolated, never the recording).
 """
 from __future__ import annotations
 
+import functools
 import inspect
 import math
 from collections import OrderedDict
@@ -165,6 +166,7 @@ class _AfterRest:
         return self.command(np.maximum(np.asarray(t, dtype=float) - self.lead, 0.0))
 
 
+@functools.cache
 def _has_rest_command() -> bool:
     return "rest_command" in {f.name for f in fields(Run)}
 
@@ -219,8 +221,16 @@ class RecordedCommand:
 
     def __call__(self, x):
         x = np.asarray(x, dtype=float)
-        if x.size <= 64:
-            return self._evaluate(x)
+        if x.size <= 64:                # u(0) of every rest start, the controller's instants of a few steps
+            key = (x.shape, x.tobytes())
+            few = self.__dict__.setdefault("_few", {})
+            hit = few.get(key)
+            if hit is None:
+                hit = self._evaluate(x)
+                if len(few) >= 16:
+                    few.pop(next(iter(few)))
+                few[key] = hit
+            return hit.copy()
         key = (x.shape, float(x.flat[0]), float(x.flat[1]), float(x.flat[-1]))
         memo = self.__dict__.setdefault("_memo", {})
         hit = memo.get(key)
