@@ -207,6 +207,18 @@ class NoiseSpectrum:
         ld = np.log(np.maximum(self.density, 1e-300))
         return np.exp(np.interp(np.log(np.maximum(f, 1e-9)), lf, ld))
 
+    def measured_at(self, f) -> np.ndarray:
+        """The measured density at f: the nodes (nodes_at) and, below the lowest node f0 down
+        to resolved_hz, the low-end slope (at); without the replay term and the floor."""
+        f = np.asarray(f, dtype=float)
+        out = self.nodes_at(f)
+        slope = self.low_slope
+        if slope > 0 and 0.0 < self.resolved_hz < float(self.freqs[0]):
+            f0 = float(self.freqs[0])
+            fb = np.clip(f, self.resolved_hz, f0)
+            out = np.where(f < f0, float(self.density[0]) * (fb / f0) ** (-slope), out)
+        return out
+
     def at(self, f) -> np.ndarray:
         """S(f): log-log interpolation between the nodes; above the highest node flat; below
         the lowest node f0 (the centre of the lowest smoothing band), down to the lowest
@@ -215,13 +227,7 @@ class NoiseSpectrum:
         band the periodogram saw the noise, but the band's median sits at f0: a coloured
         spectrum read flat there would understate the noise of slow misfits (plateau
         levels, the lowest octave), and a control would be told of structure that is noise."""
-        f = np.asarray(f, dtype=float)
-        out = self.nodes_at(f)
-        slope = self.low_slope
-        if slope > 0 and 0.0 < self.resolved_hz < float(self.freqs[0]):
-            f0 = float(self.freqs[0])
-            fb = np.clip(f, self.resolved_hz, f0)
-            out = np.where(f < f0, float(self.density[0]) * (fb / f0) ** (-slope), out)
+        out = self.measured_at(f)
         power, tau = self.replay
         if power > 0:
             out = out + power * 4.0 * tau / (1.0 + (2 * np.pi * f * tau) ** 2)
@@ -373,7 +379,7 @@ def with_input_noise(own: NoiseSpectrum, input_noise: NoiseSpectrum, gain: float
     hi = 0.5 * own.sample_rate_hz
     f = np.unique(np.concatenate([own.freqs[(own.freqs >= lo) & (own.freqs <= hi)],
                                   np.geomspace(lo, hi, 64)]))
-    base = own.nodes_at(f)
+    base = own.measured_at(f)          # its replay term and floor are carried over, added once by at()
     added = gain**2 * input_noise.at(f) / (1.0 + (2 * np.pi * f * tau) ** 2)
     band_dof = tuple(float(min(own.dof_at(fi), input_noise.dof_at(fi))) for fi in f)
     return NoiseSpectrum(f, base + added, own.sample_rate_hz, own.source + ", with the imposed theta's sensor noise",

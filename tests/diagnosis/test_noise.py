@@ -177,3 +177,21 @@ def test_a_red_spectrum_continues_along_its_slope_below_its_lowest_node():
         flat.append(math.log(float(spec.density[0]) / true(f)))
     assert abs(np.mean(logs)) < math.log(1.6), np.exp(np.mean(logs))
     assert np.mean(flat) < math.log(1 / 3.0), np.exp(np.mean(flat))   # what reading it flat would say
+
+
+def test_the_valve_rigs_x_noise_keeps_the_x_sensors_low_end():
+    """noise.with_input_noise with no path from the imposed theta (gain 0) is the x sensor's own
+    spectrum, its low-end slope below the lowest node included (a 1/f^2 drift read flat
+    there would understate the noise of the slowest misfits on the valve rig)."""
+    from valve2d.sim.diagnosis.noise import NoiseSpectrum, with_input_noise
+
+    f = np.geomspace(2.0, 2000.0, 12)
+    own = NoiseSpectrum(f, 1e-12 * (f / 2.0) ** -2.0, 10000.0, "rest stretches", 40.0, resolved_hz=0.25)
+    # the theta sensor's estimate starts lower (a longer rest): the sum's nodes begin at 0.5 Hz
+    ft = np.geomspace(0.5, 2000.0, 14)
+    theta = NoiseSpectrum(ft, np.full(len(ft), 1e-8), 10000.0, "rest stretches", 40.0, resolved_hz=0.25)
+    both = with_input_noise(own, theta, 0.0, 1e-3)
+    low = np.array([0.6, 1.0, 1.6])
+    assert own.low_slope == pytest.approx(2.0)
+    assert np.allclose(both.at(low), own.at(low), rtol=1e-9, atol=0.0)
+    assert np.all(own.at(low) > 1.5 * own.nodes_at(low))         # the slope, not the flat read
