@@ -65,7 +65,7 @@ def rest_state(setup: PhysicsSetup, experiment: str = "digital", rest_command: f
     """The static equilibrium of section 7 for the valve of `setup` with the field (digital)
     or the imposed spool angle (valve) at `rest_command` [rad]; `discrepancy` is the table of
     discovered plugin terms (model.discrepancy_table), or None."""
-    ports = _Ports(setup, discrepancy, rest_command) if discrepancy is not None and discrepancy[0] > 0.5 else None
+    ports = _Ports(setup, discrepancy, rest_command) if _acts_at_rest(discrepancy) else None
     p, n = setup.params, setup.numerics
     if rest_command == 0.0 and ports is None and not any(n[k] != 0.0 for k in _NULL_SHIFTING):
         # every other law vanishes at the null (the jets cancel, the holes' flows balance at
@@ -102,6 +102,21 @@ def rest_state(setup: PhysicsSetup, experiment: str = "digital", rest_command: f
     return RestState(theta_m0, rotor, theta, x, p_c, (math.cos(za), math.sin(za)))
 
 
+def _acts_at_rest(table) -> bool:
+    """Whether a table of discovered plugin terms can exert anything on the still valve: not
+    when every term is a function vanishing at 0 (every kind but the periodic one) of a
+    velocity (theta', theta_r', the twist rate, x'), which is 0 at rest; then the valve rests
+    where it rests without them, and the nested root searches with the C evaluator are spared."""
+    if table is None or table[0] < 0.5:
+        return False
+    from .discovery.terms import KINDS, VARIABLES
+
+    rates = {VARIABLES[v].code for v in ("theta_dot", "rotor_dot", "twist_dot", "x_dot")}
+    periodic = KINDS["sine"].code
+    rows = np.asarray(table[1:1 + 6 * int(round(table[0]))], dtype=float).reshape(-1, 6)
+    return not all(int(k) != periodic and int(v) in rates for _, k, v, *_ in rows)
+
+
 class _StaticBridge:
     """Continuity at rest (x' = 0) and the slide's static balance, from the C laws."""
 
@@ -110,15 +125,19 @@ class _StaticBridge:
         self.leak, self.Re_c, self.jet = n["G_l"], n["Re_c"], n["jet_coef"]
         self.bp = laws.bridge_params(self.p, self.leak, self.Re_c, self.jet)
         self.ports = ports
+        if ports is not None:       # laws.chamber_net_inflow's own struct, built once for the root search
+            self.bp_flow = laws.bridge_params(self.p, self.leak, self.Re_c)
+            self.net_inflow = laws.library().v2d_chamber_net_inflow
 
     def pressure_and_jet(self, e: float, theta: float = 0.0, rotor: float = 0.0,
                          x: float = 0.0) -> tuple[float, float]:
         if self.ports is None:
             p_c, _ = laws.chamber_pressure(self.p, e, 0.0, self.leak, self.Re_c)
         else:   # continuity with the discovered chamber flow: Q_A - Q_B - Q_leak + Q_port(p_c) = 0
-            def net(pc):
-                return (laws.chamber_net_inflow(self.p, e, pc, self.leak, self.Re_c)
-                        + self.ports.at(theta, rotor, x, pc)[3])
+            bp, flow, e = ctypes.byref(self.bp_flow), self.net_inflow, float(e)
+
+            def net(pc):            # laws.chamber_net_inflow, with its parameter struct built once
+                return flow(bp, e, float(pc), None) + self.ports.at(theta, rotor, x, pc)[3]
             lo, hi, span = 0.0, self.p.p_s, self.p.p_s
             while net(lo) < 0.0 and span < 1e3 * self.p.p_s:
                 lo -= span
@@ -173,12 +192,13 @@ class _Ports:
                                     p.screw_lead, math.cos(p.beta), p.h0, p.r_d, int(p.Z))
         self.out = DiscrepancyOutput()
         self.fn = library().v2d_discrepancy_eval
+        self.args = (self.table.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), len(self.table),
+                     ctypes.byref(self.inp), ctypes.byref(self.out))
 
     def at(self, theta: float, rotor: float, x: float, p_c: float):
         """The five port outputs (rotor, spool, slide, chamber, coupling) at this still state."""
         self.inp.theta, self.inp.rotor, self.inp.x, self.inp.pressure = theta, rotor, x, p_c
-        ptr = self.table.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-        if self.fn(ptr, len(self.table), ctypes.byref(self.inp), ctypes.byref(self.out)) < 0:
+        if self.fn(*self.args) < 0:
             raise Valve2dError("the table of discovered terms is malformed")
         return tuple(self.out.port)
 

@@ -246,3 +246,25 @@ def test_no_rest_state_beyond_the_holding_torque():
     with pytest.raises(Valve2dError, match="holding torque") as err:
         simulate(Run(Step(0.1), 0.01, effects=(Effect("load_torque", {"T_L": 0.5}),)))
     assert "\n" not in str(err.value)
+
+
+def test_discovered_rate_terms_exert_nothing_at_rest():
+    """A discovered term in a velocity (a windage c theta'|theta'|, a slide damping in x') is 0 on
+    the still valve, so the valve rests where it rests without it (the equilibrium of
+    section 7 with every velocity zero); a term in a position (a spring c theta^3) moves it."""
+    from valve2d.sim.discovery import Term
+    from valve2d.sim.model import discrepancy_table
+
+    setup = physics_setup(P, ())
+    theta_m0 = 2 * P.dtheta
+    bare = rest_state(setup, "digital", theta_m0)
+    rates = discrepancy_table([Term("spool_torque", "signed_square", "theta_dot", -8e-6),
+                               Term("slide_force", "linear", "x_dot", 500.0)])
+    assert rest_state(setup, "digital", theta_m0, rates) == bare
+    assert rest_state(setup, "digital", 0.0, rates) == rest_state(setup, "digital", 0.0)
+    spring = discrepancy_table([Term("spool_torque", "cube", "theta", -80.0)])
+    moved = rest_state(setup, "digital", theta_m0, spring)
+    assert moved.spool_angle != bare.spool_angle
+    # the spring's torque -80 theta^3 is carried by the coupling: the twist grows by it / k_t
+    twist = (moved.rotor_angle - moved.spool_angle) - (bare.rotor_angle - bare.spool_angle)
+    assert twist == pytest.approx(80.0 * moved.spool_angle**3 / P.k_t, rel=0.05)
