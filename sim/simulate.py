@@ -162,7 +162,7 @@ class Stepping:
     means. Commands must be pure functions of time (sim/commands.py,
     diagnosis.replay.RecordedCommand)."""
 
-    def __init__(self, max_bytes: int = 64 << 20, max_schedules: int = 256):
+    def __init__(self, max_bytes: int = 256 << 20, max_schedules: int = 256):
         self.max_bytes = int(max_bytes)
         self.max_schedules = int(max_schedules)
         self._drives: OrderedDict = OrderedDict()
