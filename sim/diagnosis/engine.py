@@ -617,8 +617,7 @@ def _discovery(diag, ctx, splits, nominal, chosen, hyps, ev_nom, nom_judge, quic
                                f"{PENALTY_PER_PARAMETER} per parameter {own:.3g} vs {vocabulary_score:.3g}; "
                                f"replacing it takes {PENALTY_PER_PARAMETER} more): listed as a candidate, "
                                f"not claimed")
-            _law_alternative(diag, ctx, disc, entries, chosen, own, vocabulary_score, nom_judge.score,
-                             vocabulary_preds)
+            _law_alternative(diag, ctx, disc, entries, chosen, own, vocabulary_score, vocabulary_preds)
             return None
     if diag.verdict == "explained" and chosen:
         if vocabulary_score <= own:
@@ -665,7 +664,7 @@ def _discovery(diag, ctx, splits, nominal, chosen, hyps, ev_nom, nom_judge, quic
     return disc.spec, disc.final_preds, fin["all"]
 
 
-def _law_alternative(diag, ctx, disc, entries, chosen, own, vocabulary_score, nominal_score, vocabulary_preds):
+def _law_alternative(diag, ctx, disc, entries, chosen, own, vocabulary_score, vocabulary_preds):
     """When a law outside the vocabulary explains the set as well as the vocabulary's
     accepted explanation, that explanation is not the whole story: a `remaining` entry
     (kind "law form") says so, and the verdict is explicitly partial.
@@ -676,17 +675,16 @@ def _law_alternative(diag, ctx, disc, entries, chosen, own, vocabulary_score, no
     linear term re-weights the linear model that the vocabulary's recalibrations already
     span: a chamber inflow ~ x' is the bridge's flow gain, C_d, under another name). It is
     not claimed: replacing named physics takes one more parameter's worth (`_discovery`).
-    A named effect or recalibration
-    is the whole story only if no other law at the place it acts fits as well; when one
-    does (a viscous B_r against a quadratic windage, on recordings whose speeds are all
-    alike), the recordings cannot tell which law the valve follows, and saying only the
-    vocabulary's name would claim what they do not show. The two models' difference over
-    the set (band-limited, offset-free) is the entry's size."""
+
+    A named effect or recalibration is the whole story only if no other law at the place
+    it acts fits as well; when one does (a viscous B_r against a quadratic windage, on
+    recordings whose speeds are all alike), the recordings cannot tell which law the valve
+    follows, and saying only the vocabulary's name would claim what they do not show. The
+    two models' difference over the set (band-limited, offset-free) is the entry's size."""
     if diag.verdict != "explained" or not chosen or not entries or own > vocabulary_score:
         return
     if all(e.term_kind == "linear" for e in entries):
-        return          # a term linear in a valve variable re-weights the linear model the vocabulary's
-        #                 recalibrations already span (a chamber inflow ~ x' is the flow gain): not another law
+        return          # the linear model re-weighted: not another law (see above)
     idx = [i for i in disc.indices if i in vocabulary_preds]
     pos = {i: k for k, i in enumerate(disc.indices)}
     pooled, largest, where = _prediction_difference(ctx.targets, idx, [vocabulary_preds[i] for i in idx],

@@ -127,7 +127,7 @@ def _law_case(verdict="explained", kinds=("signed_square",), own=1.7, vocabulary
     disc = SimpleNamespace(indices=[0], final_preds=[dis])
     chosen = [(SimpleNamespace(key="recalibration:B_r"), {})]
     ctx = SimpleNamespace(targets=[tg])
-    _law_alternative(diag, ctx, disc, entries, chosen, own, vocabulary, 11.8, {0: voc})
+    _law_alternative(diag, ctx, disc, entries, chosen, own, vocabulary, {0: voc})
     return diag
 
 
