@@ -71,3 +71,14 @@ def test_shared_outputs_are_read_only_and_the_cache_is_bounded():
             res.u[0] = 1.0
         assert len(stepping._drives) == 1        # over budget: only the latest entry stays
     stepping.close()
+
+
+def test_trace_only_reads_the_same_trace():
+    """simulate_batch(trace_only=True), the diagnosis's replay, reads t, theta_true, x_true and
+    the slips out of the same rollout state as the full read-out, bit for bit."""
+    runs = _variants(Sine(0.3 * PAPER.full_stroke, 150.0))
+    full = simulate_batch(runs)
+    lean = simulate_batch(runs, trace_only=True)
+    for a, b in zip(full, lean):
+        for name in ("t", "theta_true", "x_true", "slips"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
