@@ -12,7 +12,7 @@ own port mechanism (Run.discovered), 0.3 % of full-scale noise."""
 import pytest
 
 from valve2d import PAPER, Sine
-from valve2d.sim.diagnosis import diagnose
+from valve2d.sim.diagnosis import diagnose, report
 from valve2d.sim.discovery import Term
 from valve2d.sim.discovery.campaigns import write_campaign
 
@@ -30,8 +30,9 @@ def _windage(entry) -> bool:
 
 
 def test_one_speed_names_b_r_only_beside_the_windage_it_may_stand_in_for(tmp_path):
-    write_campaign(tmp_path, WINDAGE, plan=ONE_SPEED, seed=7)
-    res = diagnose(tmp_path, quick=True, progress=False).result
+    write_campaign(tmp_path / "set", WINDAGE, plan=ONE_SPEED, seed=7)
+    outcome = diagnose(tmp_path / "set", quick=True, progress=False)
+    res = outcome.result
     assert res["verdict"] == "explained" and res["verdict_note"].startswith("partial")
     assert "B_r" in res["recalibrated"]
     [law] = [r for r in res["remaining"] if r["kind"] == "law form"]
@@ -40,6 +41,9 @@ def test_one_speed_names_b_r_only_beside_the_windage_it_may_stand_in_for(tmp_pat
     assert term["params"]["coefficient"] == pytest.approx(C_WINDAGE, rel=0.25)
     assert "recalibration:B_r may stand in" in law["signature"]
     assert not any(e.get("discovered") for e in res["explanation"])       # listed, not claimed
+    report.write_report(outcome, tmp_path / "d.md", "set")
+    [line] = [ln for ln in (tmp_path / "d.md").read_text().splitlines() if "a law outside the vocabulary," in ln]
+    assert "against noise" not in line             # a difference between two models, not a residual against noise
 
 
 def test_several_speeds_find_the_windage_itself(tmp_path):

@@ -499,7 +499,7 @@ def _hypothesis_lines(res):
     if res.get("remaining"):
         L.append("### Remaining structure (not explained)\n")
         for s in res["remaining"]:
-            if s["kind"] == "parameter consistency":    # a spread of fitted values, not a residual's size
+            if s["kind"] in ("parameter consistency", "law form"):    # not a residual's size against noise
                 L.append(f"- {s['signature']} (z = {_fmt(s['z'])})")
                 continue
             L.append(f"- {s['signature']} — {pct(s['size_nrmse'])} of the signal RMS against noise "
