@@ -73,10 +73,12 @@ def chamber_pressure(p: ValveParameters, e: float, spool_velocity: float = 0.0,
 
 
 def chamber_net_inflow(p: ValveParameters, e: float, p_c: float, leakage: float = 0.0,
-                       Re_c: float = 0.0) -> float:
-    """Q_A - Q_B - G_l p_c [m^3/s] at the error e and chamber pressure p_c."""
-    return library().v2d_chamber_net_inflow(ctypes.byref(bridge_params(p, leakage, Re_c)), float(e),
-                                            float(p_c), None)
+                       Re_c: float = 0.0, *, bridge: BridgeParams | None = None) -> float:
+    """Q_A - Q_B - G_l p_c [m^3/s] at the error e and chamber pressure p_c. `bridge`: the
+    struct bridge_params(p, leakage, Re_c), when a caller that asks many times (a root
+    search) has built it once."""
+    bp = bridge_params(p, leakage, Re_c) if bridge is None else bridge
+    return library().v2d_chamber_net_inflow(ctypes.byref(bp), float(e), float(p_c), None)
 
 
 def crescent_perimeter(h: float, r_d: float) -> float:

@@ -125,19 +125,17 @@ class _StaticBridge:
         self.leak, self.Re_c, self.jet = n["G_l"], n["Re_c"], n["jet_coef"]
         self.bp = laws.bridge_params(self.p, self.leak, self.Re_c, self.jet)
         self.ports = ports
-        if ports is not None:       # laws.chamber_net_inflow's own struct, built once for the root search
+        if ports is not None:       # laws.chamber_net_inflow's struct, built once for the root search
             self.bp_flow = laws.bridge_params(self.p, self.leak, self.Re_c)
-            self.net_inflow = laws.library().v2d_chamber_net_inflow
 
     def pressure_and_jet(self, e: float, theta: float = 0.0, rotor: float = 0.0,
                          x: float = 0.0) -> tuple[float, float]:
         if self.ports is None:
             p_c, _ = laws.chamber_pressure(self.p, e, 0.0, self.leak, self.Re_c)
         else:   # continuity with the discovered chamber flow: Q_A - Q_B - Q_leak + Q_port(p_c) = 0
-            bp, flow, e = ctypes.byref(self.bp_flow), self.net_inflow, float(e)
-
-            def net(pc):            # laws.chamber_net_inflow, with its parameter struct built once
-                return flow(bp, e, float(pc), None) + self.ports.at(theta, rotor, x, pc)[3]
+            def net(pc):
+                return (laws.chamber_net_inflow(self.p, e, pc, bridge=self.bp_flow)
+                        + self.ports.at(theta, rotor, x, pc)[3])
             lo, hi, span = 0.0, self.p.p_s, self.p.p_s
             while net(lo) < 0.0 and span < 1e3 * self.p.p_s:
                 lo -= span
