@@ -422,19 +422,17 @@ def _result(item, init, states, off, layout, drive: _Drive | None = None, trace_
         raise NumericalInstability(
             f"numerically unstable run{(' ' + run.label) if run.label else ''}: the state blew up at "
             f"t = {t_bad:.6g} s with dt = {h:g} s; use a smaller --dt")
+    valve = run.experiment == "valve"          # the spool rotation imposed: it is the command
+    theta_true = _command_side(drive, "u", lambda: run.command(t)) if valve else column["theta_true"]
     if trace_only:
-        theta_true = _command_side(drive, "u", lambda: run.command(t)) if run.experiment == "valve" \
-            else column["theta_true"]
         return SimulationResult(run=run, t=t, u=None, theta=None, x=None, theta_true=theta_true, x_true=x_true,
                                 field_angle=None, command_angle=None, rotor_angle=None, chamber_pressure=None,
                                 slips=column["slips"], dt=h)
-    if run.experiment == "valve":
-        theta_true = _command_side(drive, "u", lambda: run.command(t))
+    if valve:
         u = theta_true
         field_angle = np.zeros_like(t)
         command_angle = np.zeros_like(t)
     else:
-        theta_true = column["theta_true"]
         u = _command_side(drive, "u", lambda: run.command(t))
         field_angle = _command_side(drive, "field_angle", lambda: schedule.at(t))
 
