@@ -706,9 +706,7 @@ def _law_alternative(diag, ctx, disc, entries, chosen, own, vocabulary_score, vo
     note = diag.verdict_note
     diag.verdict_note = ("" if note.startswith("partial") else "partial: ") + note + (
         "; but a law outside the vocabulary fits as well (see remaining, kind 'law form')")
-    disc_summary = diag.discovery
-    if isinstance(disc_summary, dict):
-        disc_summary["as_good_as_vocabulary"] = True
+    diag.discovery["as_good_as_vocabulary"] = True      # the stage's summary, set by _discovery
 
 
 def _command_timing(recs, replayer, ambiguous, indices) -> dict:
