@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +47,8 @@ from .native import DiscrepancyInput, DiscrepancyOutput, library
 
 _THETA_TOL_RAD = 1e-15
 _NULL_SHIFTING = ("T_L", "G_l")   # numerics whose non-zero value moves the rest off the null
+_SOLVED: OrderedDict = OrderedDict()   # rest states solved, by everything they depend on (rest_state)
+_SOLVED_MAX = 4096
 
 
 @dataclass(frozen=True)
@@ -65,12 +68,30 @@ def rest_state(setup: PhysicsSetup, experiment: str = "digital", rest_command: f
     """The static equilibrium of section 7 for the valve of `setup` with the field (digital)
     or the imposed spool angle (valve) at `rest_command` [rad]; `discrepancy` is the table of
     discovered plugin terms (model.discrepancy_table), or None."""
-    ports = _Ports(setup, discrepancy, rest_command) if _acts_at_rest(discrepancy) else None
+    acts = _acts_at_rest(discrepancy)
     p, n = setup.params, setup.numerics
-    if rest_command == 0.0 and ports is None and not any(n[k] != 0.0 for k in _NULL_SHIFTING):
+    if rest_command == 0.0 and not acts and not any(n[k] != 0.0 for k in _NULL_SHIFTING):
         # every other law vanishes at the null (the jets cancel, the holes' flows balance at
         # p_s/2, frictions and detent are zero at rest): the null is the equilibrium exactly
         return RestState(0.0, 0.0, 0.0, 0.0, 0.5 * p.p_s, (1.0, 0.0))
+    # a fit or a discovery stage asks again for the valve it asked about on the other recordings
+    # (the rest is the same for every recording with the same rest command): solved once
+    key = (p, tuple(sorted(n.items())), setup.backlash, experiment, float(rest_command),
+           np.asarray(discrepancy, dtype=float).tobytes() if acts else None)
+    hit = _SOLVED.get(key)
+    if hit is None:
+        ports = _Ports(setup, discrepancy, rest_command) if acts else None
+        hit = _SOLVED[key] = _solve(setup, experiment, rest_command, ports)
+        if len(_SOLVED) > _SOLVED_MAX:
+            _SOLVED.popitem(last=False)
+    else:
+        _SOLVED.move_to_end(key)
+    return hit
+
+
+def _solve(setup: PhysicsSetup, experiment: str, rest_command: float, ports) -> RestState:
+    """The nested root searches of the module docstring (rest_state, which keeps them)."""
+    p, n = setup.params, setup.numerics
     bridge = _StaticBridge(setup, ports)
     if experiment == "valve":
         x, p_c, _ = bridge.slide(rest_command, 0.0)

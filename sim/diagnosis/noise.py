@@ -60,6 +60,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import fft as _fft
 from scipy.fft import next_fast_len
 
 from .spectral import mad_sigma, periodogram, psd
@@ -122,11 +123,11 @@ class BandLimit:
             tail = 2 * y[..., -1:] - y[..., -2:-pad - 2:-1]
             ext = np.concatenate([head, y, tail], axis=-1)
         m = next_fast_len(ext.shape[-1], real=True)
-        return np.fft.rfft(ext, m, axis=-1), m, pad
+        return _fft.rfft(ext, m, axis=-1), m, pad
 
     @staticmethod
     def back(spec: np.ndarray, m: int, pad: int, n: int) -> np.ndarray:
-        return np.fft.irfft(spec, m, axis=-1)[..., pad:pad + n]
+        return _fft.irfft(spec, m, axis=-1)[..., pad:pad + n]
 
     def fft_length(self, n: int) -> int:
         pad = min(self.pad, n - 1)
