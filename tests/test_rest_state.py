@@ -162,6 +162,26 @@ def test_rest_state_solves_section_7(case, theta_m0):
         assert LEAD * rest.spool_angle - rest.x > 1e-7
 
 
+def test_a_rest_asked_again_is_the_rest_of_the_valve_asked_about():
+    """rest_state keeps what it solved (a fit asks for the same valve on every recording):
+    asked in turn about valves that differ in one parameter, in the rest command, in a
+    numeric or in the experiment, every answer is still section 7 of the valve asked about."""
+    asks = []
+    for T_L in (0.01, 0.02, 0.01):
+        for theta_m0 in (2 * P.dtheta, -3 * P.dtheta, 2 * P.dtheta):
+            asks.append((T_L, 0.0, theta_m0))
+        asks.append((T_L, 2e-14, 2 * P.dtheta))          # the same but for a leak
+    for T_L, G_l, theta_m0 in asks + asks[::-1]:
+        effects = (Effect("load_torque", {"T_L": T_L}),) + ((Effect("clearance_leakage", {"G_l": G_l}),) if G_l else ())
+        setup = physics_setup(P, effects)
+        rest = rest_state(setup, "digital", theta_m0)
+        th_r, th, x, p_c = section7(setup.params, theta_m0, T_L=T_L, G_l=setup.numerics["G_l"])
+        assert (rest.rotor_angle, rest.spool_angle) == pytest.approx((th_r, th), abs=1e-13)
+        assert rest.x == pytest.approx(x, abs=1e-15)
+        valve = rest_state(physics_setup(P, effects, "valve"), "valve", theta_m0)
+        assert valve.spool_angle == theta_m0 and valve.rotor_angle == 0.0
+
+
 def test_the_null_is_the_rest_of_every_effect_that_vanishes_there():
     """The exact null (zeros, p_c = p_s/2) taken without solving equals the solver's answer."""
     from valve2d.sim import rest as rest_module
