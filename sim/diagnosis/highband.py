@@ -6,8 +6,9 @@ physically there, a self-excited oscillation (oil column against the spool,
 a coupling resonance rung by the PWM), has a phase no model can reproduce
 sample by sample (a 0.1 % change of the bulk modulus shifts such an
 oscillation by a third of its RMS). So the high band is compared by power:
-Hann periodograms of the recorded and the predicted signal (one FFT each),
-summed over bands of HF_BAND_HZ from f_c to fs/2,
+Hann periodograms of the recorded and the predicted signal (one FFT each, over
+the record's longest leading part of a length the FFT factors well, at most 1 %
+shorter: usually all but its last sample), summed over bands of HF_BAND_HZ from f_c to fs/2,
 
     d_j = sqrt(P_rec,j) - sqrt(P_pred,j + P_noise,j),
 
@@ -39,6 +40,7 @@ __all__ = ["HF_BAND_HZ", "HighBand", "HFBlock", "high_band", "band_powers", "noi
 
 HF_BAND_HZ = 250.0
 _RIPPLE_POWER_ALLOWANCE = 4.0
+_PERIODOGRAM_MAX_DROP = 0.01   # share of a record a periodogram may leave out for an FFT-friendly length
 
 
 @dataclass(frozen=True)
@@ -73,16 +75,25 @@ def _bands(n: int, fs: float, edges: tuple) -> tuple:
     return idx[inside], inside, bins, w, float(np.sum(w**2))
 
 
+def periodogram_length(n: int) -> int:
+    """The samples a high-band periodogram reads of a record of n: the longest leading part
+    whose length the FFT factors into primes up to 11 (scipy.fft.prev_fast_len), if that
+    drops at most 1 % of the record (a record of k fs + 1 samples loses its last one), else
+    all n. A record's own length is often prime (3001, 4001 samples), where the exact FFT
+    costs 3-6x as much."""
+    fast = _fft.prev_fast_len(int(n))
+    return fast if n - fast <= _PERIODOGRAM_MAX_DROP * n else int(n)
+
+
 def band_powers(hb: HighBand, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(power per band [unit^2], degrees of freedom per band) of y's Hann periodogram;
-    y 2-D: the powers of each row (one FFT call), rows x bands."""
+    """(power per band [unit^2], degrees of freedom per band) of the Hann periodogram of y's
+    first periodogram_length samples; y 2-D: the powers of each row (one FFT call), rows x
+    bands."""
     y = np.asarray(y, dtype=float)
-    n = y.shape[-1]
+    n = periodogram_length(y.shape[-1])
     band_of, inside, bins, w, w2 = _bands(n, hb.sample_rate_hz, tuple(hb.edges))
-    rows = y.reshape(-1, n)
+    rows = y.reshape(-1, y.shape[-1])[:, :n]
     centred = (rows - rows.mean(axis=1, keepdims=True)) * w
-    # scipy's FFT: the same pocketfft as numpy's, bit for bit, and 1.1-1.6x faster at the
-    # records' often non-power-of-two lengths (measured: 10007 samples 1.38 -> 0.85 ms)
     spec = np.abs(_fft.rfft(centred, axis=-1)) ** 2 * (2.0 / (w2 * n))
     out = np.vstack([np.bincount(band_of, weights=s[inside], minlength=len(hb.edges) - 1) for s in spec])
     out = out[0] if y.ndim == 1 else out
