@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from .residuals import Evaluation, evaluate
+from .residuals import Evaluation, evaluate_many
 
 __all__ = ["CONSISTENCY_P", "Consistency", "Context", "FitResult", "build_spec", "cochran_q", "consistency",
            "evaluate_values", "fd_points", "fit", "step_error"]
@@ -106,9 +106,9 @@ def evaluate_values(ctx: Context, base, hyps, values_list, *, indices, dt, full:
         except Valve2dError:            # a value the effect refuses: this model does not exist
             specs.append(None)
     valid = [s for s in specs if s is not None]
-    preds = iter(ctx.replayer.predict(valid, indices, dt)) if valid else iter(())
-    return [evaluate(ctx.targets, next(preds), indices, full=full) if s is not None
-            else Evaluation(0.0, {}, failed=True) for s in specs]
+    evs = iter(evaluate_many(ctx.targets, ctx.replayer.predict(valid, indices, dt), indices, full=full)
+               if valid else ())
+    return [next(evs) if s is not None else Evaluation(0.0, {}, failed=True) for s in specs]
 
 
 def _autocorr_time(r: np.ndarray, max_lag: int = 50) -> float:

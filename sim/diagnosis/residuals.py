@@ -51,7 +51,7 @@ from .noise import (
 )
 from .nuisance import BlockNuisances, HumSearch, find_mains, hum_lines, line_basis, mostly_nuisance, quantization_step
 
-__all__ = ["SIGNALS", "UNITS", "Target", "Block", "Evaluation", "make_targets", "evaluate", "estimate_noise",
+__all__ = ["SIGNALS", "UNITS", "Target", "Block", "Evaluation", "make_targets", "evaluate", "evaluate_many", "estimate_noise",
            "predicted_on_grid", "shift_for", "chi_square"]
 
 SIGNALS = ("theta", "x")
@@ -300,56 +300,80 @@ def evaluate(targets: list[Target], preds: list, indices: list[int], shift: floa
     `shift` is kept for the callers that pass one; no time shift is applied
     (noise.py says why)."""
     del shift
-    if any(p is None for p in preds):
-        return Evaluation(0.0, {}, failed=True)
-    blocks, hf = {}, {}
-    for i, pred in zip(indices, preds):
-        if targets[i].signals:
-            b, h = _recording_blocks(targets[i], pred, full)
-            blocks.update(b)
-            hf.update(h)
-    return Evaluation(0.0, blocks, hf=hf)
+    return evaluate_many(targets, [preds], indices, full=full)[0]
 
 
-def _recording_blocks(tg: Target, pred, full: bool) -> tuple[dict, dict]:
-    """The comparison blocks and high-band blocks of one recording (evaluate)."""
+def evaluate_many(targets: list[Target], preds_of: list, indices: list[int], *, full: bool = True
+                  ) -> list[Evaluation]:
+    """`evaluate` of several models' predictions (preds_of[model][k]: of recording
+    indices[k]) on the same recordings: each recording's residuals of every model go through
+    one FFT each way, float for float what `evaluate` gives model by model."""
+    indices = list(indices)
+    ok = [k for k, preds in enumerate(preds_of) if not any(p is None for p in preds)]
+    blocks = {k: {} for k in ok}
+    hf = {k: {} for k in ok}
+    if ok:
+        for j, i in enumerate(indices):
+            if targets[i].signals:
+                for k, (b, h) in zip(ok, _recording_blocks(targets[i], [preds_of[k][j] for k in ok], full)):
+                    blocks[k].update(b)
+                    hf[k].update(h)
+    return [Evaluation(0.0, blocks[k], hf=hf[k]) if k in blocks else Evaluation(0.0, {}, failed=True)
+            for k in range(len(preds_of))]
+
+
+def _recording_blocks(tg: Target, preds: list, full: bool) -> list[tuple[dict, dict]]:
+    """The comparison blocks and high-band blocks of one recording (evaluate), per model of
+    `preds` (each model's rows stacked: one FFT call each way for all)."""
     i = tg.index
-    blocks = {}
-    at_t = [np.interp(tg.t, pred.t, getattr(pred, sig)) for sig in tg.signals]
-    rows = [_residual(tg, pred, sig, y) for sig, y in zip(tg.signals, at_t)]
+    signals = tg.signals
+    ns = len(signals)
+    at_t = [np.interp(tg.t, pred.t, getattr(pred, sig)) for pred in preds for sig in signals]
+    rows = [_residual(tg, pred, sig, y) for (pred, sig), y in zip(((p, s) for p in preds for s in signals), at_t)]
     n = len(tg.grid)
     spec, m, pad = tg.band.spectrum(np.vstack(rows))
-    gains = np.vstack([tg.white[sig].gain for sig in tg.signals])
+    gains = np.vstack([tg.white[sig].gain for sig in signals] * len(preds))
     white = tg.band.back(spec * gains, m, pad, n)
     phys = tg.band.back(spec * tg.band.response(m), m, pad, n) if full else None
-    for k, sig in enumerate(tg.signals):
-        wt = tg.white[sig]
-        wres = white[k] - wt.basis @ (wt.basis.T @ white[k])
-        n_dof, noise_dof = tg.noise_dof(sig)
-        if full:
-            Q, _ = tg.basis[sig]
-            c = Q.T @ phys[k]
-            res = phys[k] - Q @ c
-            ms = float(np.mean(res**2))
-        else:
-            res, c, ms = None, None, math.nan
-        ex = Excess(ms, tg.noise_ms(sig), tg.rms[sig] ** 2, n_dof, noise_dof, n, float(np.mean(wres**2)),
-                    wt.noise_ms, wt.dof)
-        blocks[i, sig] = Block(i, sig, res, ex, tg.weight(sig), c, wres)
-    return blocks, _hf_blocks(tg, at_t)
+    hf_all = _hf_blocks(tg, at_t, len(preds))
+    out = []
+    for q in range(len(preds)):
+        blocks = {}
+        for k, sig in enumerate(signals):
+            row = q * ns + k
+            wt = tg.white[sig]
+            wres = white[row] - wt.basis @ (wt.basis.T @ white[row])
+            n_dof, noise_dof = tg.noise_dof(sig)
+            if full:
+                Q, _ = tg.basis[sig]
+                c = Q.T @ phys[row]
+                res = phys[row] - Q @ c
+                ms = float(np.mean(res**2))
+            else:
+                res, c, ms = None, None, math.nan
+            ex = Excess(ms, tg.noise_ms(sig), tg.rms[sig] ** 2, n_dof, noise_dof, n, float(np.mean(wres**2)),
+                        wt.noise_ms, wt.dof)
+            blocks[i, sig] = Block(i, sig, res, ex, tg.weight(sig), c, wres)
+        out.append((blocks, hf_all[q]))
+    return out
 
 
-def _hf_blocks(tg: Target, at_t: list) -> dict:
-    """The high-band blocks of one recording, from its compared signals' predictions read
-    at its sample times (`at_t`, in the order of tg.signals)."""
+def _hf_blocks(tg: Target, at_t: list, models: int = 1) -> list[dict]:
+    """The high-band blocks of one recording per model, from the compared signals'
+    predictions read at its sample times (`at_t`: each model's rows in the order of
+    tg.signals, model after model)."""
     if tg.hb is None or not tg.ripple_hf:
-        return {}
-    out = {}
+        return [{} for _ in range(models)]
     powers = band_powers(tg.hb, np.vstack(at_t))[0]
-    for sig, p_pred in zip(tg.signals, powers):
-        p_rec, dof = tg.rec_hf[sig]
-        out[tg.index, sig] = hf_block(tg.index, sig, p_rec=p_rec, dof=dof, p_pred=p_pred, p_noise=tg.noise_hf[sig],
-                                      p_ripple_nominal=tg.ripple_hf[sig], rms=tg.rms[sig])
+    out = []
+    for q in range(models):
+        blocks = {}
+        for sig, p_pred in zip(tg.signals, powers[q * len(tg.signals):(q + 1) * len(tg.signals)]):
+            p_rec, dof = tg.rec_hf[sig]
+            blocks[tg.index, sig] = hf_block(tg.index, sig, p_rec=p_rec, dof=dof, p_pred=p_pred,
+                                             p_noise=tg.noise_hf[sig], p_ripple_nominal=tg.ripple_hf[sig],
+                                             rms=tg.rms[sig])
+        out.append(blocks)
     return out
 
 

@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 from .fit import FitResult, build_spec, evaluate_values, fit
 from .replay import SCREEN_TIMESTEP_S
-from .residuals import chi_square, evaluate
+from .residuals import chi_square, evaluate_many
 
 __all__ = ["PENALTY_PER_PARAMETER", "ASSUMPTION_CHARGE", "assumptions", "CHI_SQUARE_PER_PARAMETER", "MODEL_FORM_SHARE", "MIN_SHARE", "MAX_EFFECTS",
            "FAMILIES", "EQUIVALENT_SHARE", "Splits",
@@ -260,9 +260,9 @@ def screen(ctx, base, prior, hyps, fit_idx) -> tuple[list[Screened], float]:
     if gn:
         todo = [h for h in hyps if h.key in gn]
         specs = [build_spec(base, prior_h + [h], prior_v + [gn[h.key]]) for h in todo]
-        preds = ctx.replayer.predict(specs, fit_idx, SCREEN_TIMESTEP_S)
-        for h, p in zip(todo, preds):
-            pts_of[h.key].append((gn[h.key], evaluate(ctx.targets, p, fit_idx, full=False).score))
+        evs = evaluate_many(ctx.targets, ctx.replayer.predict(specs, fit_idx, SCREEN_TIMESTEP_S), fit_idx, full=False)
+        for h, ev in zip(todo, evs):
+            pts_of[h.key].append((gn[h.key], ev.score))
     out = []
     for h in hyps:
         pts = pts_of[h.key]

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..diagnosis.residuals import evaluate
+from ..diagnosis.residuals import evaluate_many
 
 STLSQ_THRESHOLD = 0.08     # a group must add (8 %)^2 of ||r0||^2 to the fit to stay
 STLSQ_RIDGE = 1e-2         # on unit-norm columns: damps directions of near-collinear columns
@@ -65,12 +65,11 @@ def sensitivity_columns(replayer, targets, base, candidates, indices, r0_eval, d
     """psi_k for every candidate on `indices` (one batch of rollouts at step `dt`); the
     base evaluation `r0_eval` (at the certified step) gives the regressand r0."""
     specs = [base] + [base.with_terms([c.term]) for c in candidates]
-    preds = replayer.predict(specs, list(indices), dt)
-    v0 = td_vector(evaluate(targets, preds[0], list(indices), full=False), targets)
+    evs = evaluate_many(targets, replayer.predict(specs, list(indices), dt), list(indices), full=False)
+    v0 = td_vector(evs[0], targets)
     psi = np.zeros((len(v0), len(candidates)))
     failed = []
-    for k, (c, p) in enumerate(zip(candidates, preds[1:])):
-        ev = evaluate(targets, p, list(indices), full=False)
+    for k, (c, ev) in enumerate(zip(candidates, evs[1:])):
         if ev.failed:
             failed.append(k)
             continue

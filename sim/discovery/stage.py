@@ -41,7 +41,7 @@ import numpy as np
 from ..diagnosis.fit import Context, FitResult, evaluate_values, fit
 from ..diagnosis.hypotheses import Knob
 from ..diagnosis.replay import SCREEN_TIMESTEP_S
-from ..diagnosis.residuals import evaluate
+from ..diagnosis.residuals import evaluate, evaluate_many
 from ..diagnosis.select import EQUIVALENT_SHARE, MIN_SHARE, PENALTY_PER_PARAMETER, Splits, acceptance
 from ..diagnosis.structure import model_structure
 from ..errors import Valve2dError
@@ -600,11 +600,11 @@ def _resembles(ctx, base, chosen, vocabulary, rejected, fit_idx) -> list:
         used.append(h)
     if not specs:
         return []
-    preds = ctx.replayer.predict([base] + specs, fit_idx, SCREEN_TIMESTEP_S)
-    v0 = td_vector(evaluate(ctx.targets, preds[0], fit_idx, full=False), ctx.targets)
+    evs = evaluate_many(ctx.targets, ctx.replayer.predict([base] + specs, fit_idx, SCREEN_TIMESTEP_S), fit_idx,
+                        full=False)
+    v0 = td_vector(evs[0], ctx.targets)
     out = []
-    for h, pr in zip(used, preds[1:]):
-        ev = evaluate(ctx.targets, pr, fit_idx, full=False)
+    for h, ev in zip(used, evs[1:]):
         if not ev.failed:
             rho = correlation(td_vector(ev, ctx.targets) - v0, chosen.direction)
             out.append({"effect": h.key, "correlation": round(abs(rho), 3),
