@@ -31,9 +31,15 @@ def model_path(name: str = "scene.xml") -> str:
 
 
 @functools.cache
-def _base_model(name: str) -> mujoco.MjModel:
+def _base_model(name: str, inputs: int | None = None) -> mujoco.MjModel:
+    """The compiled MJCF; `inputs`: its userdata's width if not the file's (the plugin's
+    inputs of the substeps a model takes: a run's control array is as wide)."""
     library()  # registers the valve2d.valve plugin
-    return mujoco.MjModel.from_xml_path(model_path(name))
+    if inputs is None:
+        return mujoco.MjModel.from_xml_path(model_path(name))
+    spec = mujoco.MjSpec.from_file(model_path(name))
+    spec.nuserdata = int(inputs)
+    return spec.compile()
 
 
 _scratch = threading.local()
@@ -256,6 +262,12 @@ FRICTION_SUBSTEP_S = 25e-6   # largest substep of the rotation with a spool fric
 MAX_SUBSTEPS = 8             # the MJCF's userdata holds the inputs of this many
 
 
+def plugin_inputs(substeps: int) -> int:
+    """The plugin's inputs a step (valve_plugin.c): the field angle's mean, the imposed spool
+    angle, and the two phase currents of each substep of the rotation."""
+    return 2 + 2 * int(substeps)
+
+
 def discovered_timestep(setup: PhysicsSetup, dt: float | None = None) -> float:
     """The step of a run with discovered plugin terms: `dt` (or default_timestep) when not
     above DISCOVERED_TIMESTEP_S, else the largest T/n not above it."""
@@ -327,7 +339,14 @@ def _build_model(params, effects, experiment, dt, scene):
         raise Valve2dError(
             f"--dt = {dt:g} s is too large to be stable: the {which} needs dt < {limit:.3g} s")
 
-    m = _base_model("scene.xml" if scene else "valve.xml").__copy__()
+    substeps = rotation_substeps(setup, dt)
+    if substeps > MAX_SUBSTEPS:
+        raise Valve2dError(f"--dt = {dt:g} s is too large for the effects on: the rotation needs substeps of at "
+                           f"most {dt / substeps:.3g} s and the plugin takes at most {MAX_SUBSTEPS} a step "
+                           f"(use --dt <= {MAX_SUBSTEPS * dt / substeps:.3g} s)")
+    # userdata as wide as the inputs of these substeps (the MJCF holds MAX_SUBSTEPS'): every
+    # step's inputs are copied in, and a batch's control array is this wide
+    m = _base_model("scene.xml" if scene else "valve.xml", plugin_inputs(substeps)).__copy__()
     m.opt.timestep = dt
     rotor = m.body("rotor").id
     spool = m.body("spool").id
@@ -342,11 +361,6 @@ def _build_model(params, effects, experiment, dt, scene):
     coupling = m.tendon("coupling").id
     m.tendon_stiffness[coupling] = 0.0
     m.tendon_damping[coupling] = 0.0
-    substeps = rotation_substeps(setup, dt)
-    if substeps > MAX_SUBSTEPS:
-        raise Valve2dError(f"--dt = {dt:g} s is too large for the effects on: the rotation needs substeps of at "
-                           f"most {dt / substeps:.3g} s and the plugin takes at most {MAX_SUBSTEPS} a step "
-                           f"(use --dt <= {MAX_SUBSTEPS * dt / substeps:.3g} s)")
     numerics = dict(setup.numerics, substeps=float(substeps))
     setup = dataclasses.replace(setup, numerics=numerics)
     for name, value in numerics.items():

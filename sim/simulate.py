@@ -29,12 +29,12 @@ from .errors import NumericalInstability, Valve2dError
 from .laws import phase_current_hat_means
 from .measurement import measured
 from .model import (
-    MAX_SUBSTEPS,
     build_model,
     discovered_timestep,
     discrepancy_table,
     initial_state,
     physics_setup,
+    plugin_inputs,
     plugin_state_layout,
     scratch_data,
     state_offsets,
@@ -102,11 +102,12 @@ def _controls(run: Run, setup, n_steps: int, h: float, out: np.ndarray | None = 
     """The plugin's inputs of every step (valve_plugin.c): the field angle's mean, the imposed
     spool angle at mid-step (valve), and for each substep of the rotation the phase currents
     hat-averaged over its window (laws.phase_current_hat_means). Written into `out`
-    (n_steps x the MJCF's nuserdata, zeros) if given. `schedule`: the controller's field
+    (n_steps x the model's nuserdata, zeros) if given; else an array as wide as the
+    model build_model makes (plugin_inputs). `schedule`: the controller's field
     schedule of this run if already known (_schedule)."""
     p = setup.params
     substeps = int(setup.numerics["substeps"])
-    ctrl = np.zeros((n_steps, 2 + 2 * MAX_SUBSTEPS)) if out is None else out
+    ctrl = np.zeros((n_steps, plugin_inputs(substeps))) if out is None else out
     starts = np.arange(n_steps) * h
     if run.experiment == "valve":
         ctrl[:, 1] = run.command(starts + 0.5 * h)
@@ -290,11 +291,11 @@ def simulate_batch(runs: list[Run], nthread: int | None = None, progress=None,
         prepared.append([run, m, setup, None, n_steps, rest])
 
     results: list[SimulationResult | None] = [None] * len(runs)
-    groups: dict[int, list[int]] = {}
+    groups: dict[tuple, list[int]] = {}   # one rollout per step count and input width (substeps)
     for i, item in enumerate(prepared):
-        groups.setdefault(item[4], []).append(i)
+        groups.setdefault((item[4], item[1].nuserdata), []).append(i)
     layout = plugin_state_layout()
-    for n_steps, members in groups.items():
+    for (n_steps, _), members in groups.items():
         models = [prepared[i][1] for i in members]
         datas = scratch_data(models[0], min(nthread, len(members)))
         init = np.stack([initial_state(prepared[i][1], prepared[i][5]) for i in members])
