@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -49,6 +50,7 @@ _THETA_TOL_RAD = 1e-15
 _NULL_SHIFTING = ("T_L", "G_l")   # numerics whose non-zero value moves the rest off the null
 _SOLVED: OrderedDict = OrderedDict()   # rest states solved, by everything they depend on (rest_state)
 _SOLVED_MAX = 4096
+_SOLVED_LOCK = threading.Lock()   # simulate_batch may run on several threads
 
 
 @dataclass(frozen=True)
@@ -78,14 +80,17 @@ def rest_state(setup: PhysicsSetup, experiment: str = "digital", rest_command: f
     # (the rest is the same for every recording with the same rest command): solved once
     key = (p, tuple(sorted(n.items())), setup.backlash, experiment, float(rest_command),
            np.asarray(discrepancy, dtype=float).tobytes() if acts else None)
-    hit = _SOLVED.get(key)
-    if hit is None:
-        ports = _Ports(setup, discrepancy, rest_command) if acts else None
-        hit = _SOLVED[key] = _solve(setup, experiment, rest_command, ports)
-        if len(_SOLVED) > _SOLVED_MAX:
+    with _SOLVED_LOCK:
+        hit = _SOLVED.get(key)
+        if hit is not None:
+            _SOLVED.move_to_end(key)
+            return hit
+    ports = _Ports(setup, discrepancy, rest_command) if acts else None
+    hit = _solve(setup, experiment, rest_command, ports)
+    with _SOLVED_LOCK:
+        _SOLVED[key] = hit
+        while len(_SOLVED) > _SOLVED_MAX:
             _SOLVED.popitem(last=False)
-    else:
-        _SOLVED.move_to_end(key)
     return hit
 
 
