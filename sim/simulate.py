@@ -155,7 +155,8 @@ class Stepping:
     is closed with `close()` or when the object is collected.
 
     A drive entry is keyed by the command object's identity (the entry holds the object, so
-    its id cannot be reused while the entry lives), the experiment, controller mode,
+    its id cannot be reused while the entry lives), the width of its array (the model's
+    userdata: model.plugin_inputs of its substeps), the experiment, controller mode,
     duration, rest command, step count, timestep, and every parameter `_controls` reads:
     T, theta_v, dtheta, N_0, Z, the substeps and the coil time constant tau_e. The field
     schedule alone is also kept under the part of that key it depends on (not Z, the
@@ -188,8 +189,9 @@ class Stepping:
                                               float(setup.numerics["tau_e"]))
 
     def drive(self, run: Run, setup, n_steps: int, h: float, width: int) -> _Drive:
-        """The run's drive (computed on a miss; `width`: the MJCF's nuserdata)."""
-        key = self.key(run, setup, n_steps, h)
+        """The run's drive (computed on a miss; `width`: the model's nuserdata, which its
+        array has: a valve run's inputs are the same at every width, not its array)."""
+        key = self.key(run, setup, n_steps, h) + (width,)
         hit = self._drives.get(key)
         if hit is not None and hit.command is run.command:
             self._drives.move_to_end(key)

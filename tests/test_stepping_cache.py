@@ -2,7 +2,8 @@
 `simulate_batch` calls) never changes a result: one command object replayed under every
 parameter and effect the drive depends on must give, run for run, what the same runs give
 without it. A key that missed one of them (tau_e, T, theta_v, the rest command, the
-duration, the mode, the experiment) would hand one run another's drive and fail here."""
+duration, the mode, the experiment, the substeps) would hand one run another's drive and
+fail here."""
 from __future__ import annotations
 
 import numpy as np
@@ -30,6 +31,9 @@ def _variants(command):
         Run(command, 0.02, p, mode="smooth", dt=DT),
         Run(command, 0.02, p, experiment="valve", dt=DT),
         Run(command, 0.02, p, dt=0.5 * DT),
+        # a friction on the rotation takes two substeps a step: a wider array of inputs
+        Run(command, 0.02, p, (Effect("rotary_friction", {"T_f": 5e-3}),), dt=DT),
+        Run(command, 0.02, p, (Effect("rotary_friction", {"T_f": 5e-3}),), experiment="valve", dt=DT),
     ]
 
 
