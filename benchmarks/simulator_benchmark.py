@@ -46,7 +46,7 @@ import numpy as np
 from report import write_result  # benchmarks/report.py
 
 from valve2d.sim.commands import Sine, Step
-from valve2d.sim.model import DEFAULT_TIMESTEP_S, build_model, initial_state, model_path
+from valve2d.sim.model import DEFAULT_TIMESTEP_S, build_model, initial_state, model_path, plugin_inputs
 from valve2d.sim.native import library
 from valve2d.sim.parameters import PAPER
 from valve2d.sim.simulate import _CONTROL_SPEC as CONTROL_SPEC  # the rollout's control layout
@@ -70,9 +70,11 @@ def best_of(fn, repeats=7):
 
 def bare_model(dt: float) -> mujoco.MjModel:
     """valve.xml without the valve2d plugin (and without any actuator): same bodies, joints,
-    coupling tendon (MuJoCo's own spring and damper) and options."""
+    coupling tendon (MuJoCo's own spring and damper) and options, and userdata as wide as
+    the nominal model's (build_model: the inputs of one substep)."""
     path = Path(model_path("valve.xml"))
     xml = path.read_text()
+    xml = re.sub(r'nuserdata="\d+"', f'nuserdata="{plugin_inputs(1)}"', xml)
     xml = re.sub(r"<extension>.*?</extension>", "", xml, flags=re.S)
     xml = re.sub(r"<actuator>.*?</actuator>", "", xml, flags=re.S)
     assets = {f"assets/{f.name}": f.read_bytes() for f in (path.parent / "assets").iterdir()}
