@@ -31,12 +31,10 @@ def model_path(name: str = "scene.xml") -> str:
 
 
 @functools.cache
-def _base_model(name: str, inputs: int | None = None) -> mujoco.MjModel:
-    """The compiled MJCF; `inputs`: its userdata's width if not the file's (the plugin's
-    inputs of the substeps a model takes: a run's control array is as wide)."""
+def _base_model(name: str, inputs: int) -> mujoco.MjModel:
+    """The compiled MJCF with `inputs` userdata slots (the plugin's inputs of the substeps a
+    model takes, plugin_inputs: a run's control array is as wide; the file holds 18)."""
     library()  # registers the valve2d.valve plugin
-    if inputs is None:
-        return mujoco.MjModel.from_xml_path(model_path(name))
     spec = mujoco.MjSpec.from_file(model_path(name))
     spec.nuserdata = int(inputs)
     return spec.compile()

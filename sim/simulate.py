@@ -136,7 +136,7 @@ class _Drive:
     outputs of its result (u, theta_m, theta_c on the output grid; read-only), computed once."""
 
     command: object               # kept alive: its id is part of the key
-    inputs: np.ndarray            # `_controls`' array (n_steps x the MJCF's nuserdata)
+    inputs: np.ndarray            # `_controls`' array (n_steps x the model's nuserdata)
     schedule: object
     outputs: dict = field(default_factory=dict)
 
@@ -225,8 +225,8 @@ class Stepping:
         if hit is not None and all(a is b for a, b in zip(hit[0], drives)):
             self._batches.move_to_end(key)
             return hit[1], drives
-        # the drives hold their rows at the MJCF's full width: the batch is one contiguous copy
-        # (filling a few columns of a zeroed batch row by row took 2.5x as long, measured)
+        # the drives hold their rows at the model's full userdata width: the batch is one
+        # contiguous copy (filling a few columns of a zeroed batch row by row took 2.5x as long)
         inputs = np.stack([d.inputs for d in drives])
         control = inputs if nu == 0 else np.concatenate([np.zeros(inputs.shape[:2] + (nu,)), inputs], axis=2)
         control.flags.writeable = False
@@ -404,7 +404,7 @@ def _result(item, init, states, off, layout, drive: _Drive | None = None, trace_
         at["rotor"] = qa["rotor"]
     if cavitation:
         at["cavity_volume"] = off["plugin"] + layout["cavity_volume"]
-    # the state's columns over t_0 (the initial state) ... t_n, gathered in one pass
+    # the state's columns over t_0 (the initial state) ... t_n
     offsets = list(at.values())
     block = np.empty((len(offsets), n_steps + 1))
     block[:, 0] = init[offsets]

@@ -61,7 +61,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import fft as _fft
-from scipy.fft import next_fast_len
 
 from .spectral import mad_sigma, periodogram, psd
 
@@ -122,7 +121,7 @@ class BandLimit:
             head = 2 * y[..., :1] - y[..., pad:0:-1]
             tail = 2 * y[..., -1:] - y[..., -2:-pad - 2:-1]
             ext = np.concatenate([head, y, tail], axis=-1)
-        m = next_fast_len(ext.shape[-1], real=True)
+        m = _fft.next_fast_len(ext.shape[-1], real=True)
         return _fft.rfft(ext, m, axis=-1), m, pad
 
     @staticmethod
@@ -131,7 +130,7 @@ class BandLimit:
 
     def fft_length(self, n: int) -> int:
         pad = min(self.pad, n - 1)
-        return next_fast_len(n + 2 * max(pad, 0), real=True)
+        return _fft.next_fast_len(n + 2 * max(pad, 0), real=True)
 
     def apply(self, y: np.ndarray) -> np.ndarray:
         """Band-limit y (1-D, or 2-D row by row)."""

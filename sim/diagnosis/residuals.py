@@ -328,8 +328,9 @@ def _recording_blocks(tg: Target, preds: list, full: bool) -> list[tuple[dict, d
     i = tg.index
     signals = tg.signals
     ns = len(signals)
-    at_t = [np.interp(tg.t, pred.t, getattr(pred, sig)) for pred in preds for sig in signals]
-    rows = [_residual(tg, pred, sig, y) for (pred, sig), y in zip(((p, s) for p in preds for s in signals), at_t)]
+    pairs = [(pred, sig) for pred in preds for sig in signals]      # model after model
+    at_t = [np.interp(tg.t, pred.t, getattr(pred, sig)) for pred, sig in pairs]
+    rows = [_residual(tg, pred, sig, y) for (pred, sig), y in zip(pairs, at_t)]
     n = len(tg.grid)
     spec, m, pad = tg.band.spectrum(np.vstack(rows))
     gains = np.vstack([tg.white[sig].gain for sig in signals] * len(preds))
@@ -358,7 +359,7 @@ def _recording_blocks(tg: Target, preds: list, full: bool) -> list[tuple[dict, d
     return out
 
 
-def _hf_blocks(tg: Target, at_t: list, models: int = 1) -> list[dict]:
+def _hf_blocks(tg: Target, at_t: list, models: int) -> list[dict]:
     """The high-band blocks of one recording per model, from the compared signals'
     predictions read at its sample times (`at_t`: each model's rows in the order of
     tg.signals, model after model)."""
